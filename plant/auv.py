@@ -82,84 +82,128 @@ class Sensors:
         return self
 
 
-def sparse_matvec(A: np.ndarray):
-    """A function (x0, ..., x5) -> [A @ x] with A's zero entries left out and its values inlined.
+STATE = ETA + NU
+_DERIVATIVES = tuple(f"d{n}" for n in STATE)
 
-    Built once per vehicle with compile(): a vehicle with planes of symmetry has a mass matrix with
-    about a third of its 36 entries nonzero, and this runs twice in each of 20 evaluations a step.
-    """
+# x_dot = f(x, force) as statements over the scalar names STATE and f0..f5, giving d<name> for each
+# state. The same physics as plant/dynamics.py's matrices (eq. 1-2, 41-49; tested equal to round-off),
+# written out because numpy's per-call cost on 6x6 matrices would be most of a step's time. {a0}..{b2}
+# (M nu) and {M_inv0}..{M_inv5} (M^-1 F) are the mass matrix's nonzero terms, filled in per vehicle.
+_RHS = """\
+if not abs(theta) < THETA_MAX:
+    raise SingularAttitudeError(theta)
+cphi = cos(phi); sphi = sin(phi); cth = cos(theta); sth = sin(theta); cpsi = cos(psi); spsi = sin(psi)
+# J1 = Rzyx and J2 = Tzyx (eq. 49)
+R01 = -spsi * cphi + cpsi * sth * sphi; R02 = spsi * sphi + cpsi * cphi * sth
+R11 = cpsi * cphi + sphi * sth * spsi; R12 = -cpsi * sphi + spsi * cphi * sth
+R20 = -sth; R21 = cth * sphi; R22 = cth * cphi
+# C(nu) nu = [-(a x nu2); -(a x nu1) - (b x nu2)] with [a; b] = M nu (Fossen's m2c)
+a0 = {a0}; a1 = {a1}; a2 = {a2}; b0 = {b0}; b1 = {b1}; b2 = {b2}
+# generalised force: f + payload - C nu - D nu - g
+F0 = f0 + a1 * r - a2 * q - (lin0 + quad0 * abs(u)) * u - WB * sth
+F1 = f1 + a2 * p - a0 * r - (lin1 + quad1 * abs(v)) * v + WB * cth * sphi
+F2 = f2 + a0 * q - a1 * p - (lin2 + quad2 * abs(w)) * w + WB * cth * cphi
+F3 = (f3 + a1 * w - a2 * v + b1 * r - b2 * q - (lin3 + quad3 * abs(p)) * p
+      + gy * cth * cphi - gz * cth * sphi)
+F4 = (f4 + a2 * u - a0 * w + b2 * p - b0 * r - (lin4 + quad4 * abs(q)) * q
+      - gz * sth - gx * cth * cphi)
+F5 = (f5 + a0 * v - a1 * u + b0 * q - b1 * p - (lin5 + quad5 * abs(r)) * r
+      + gx * cth * sphi + gy * sth)
+{payload}tth = sth / cth
+dx = cpsi * cth * u + R01 * v + R02 * w
+dy = spsi * cth * u + R11 * v + R12 * w
+dz = R20 * u + R21 * v + R22 * w
+dphi = p + sphi * tth * q + cphi * tth * r
+dtheta = cphi * q - sphi * r
+dpsi = (sphi * q + cphi * r) / cth
+du = {M_inv0}; dv = {M_inv1}; dw = {M_inv2}; dp = {M_inv3}; dq = {M_inv4}; dr = {M_inv5}
+"""
+
+# the hanging payload pulls straight down at r: body force R^T (0, 0, T) and its moment
+_PAYLOAD = """\
+if z + R20 * rx + R21 * ry + R22 * rz + reach < floor:
+    fx = R20 * tension; fy = R21 * tension; fz = R22 * tension
+    F0 += fx; F1 += fy; F2 += fz
+    F3 += ry * fz - rz * fy; F4 += rz * fx - rx * fz; F5 += rx * fy - ry * fx
+"""
+
+
+def sparse_products(A: np.ndarray, names) -> list[str]:
+    """The rows of A @ [names] as expressions with A's zero entries left out and its values inlined:
+    a vehicle with planes of symmetry has about a third of its mass matrix's 36 entries nonzero."""
     rows = []
     for row in np.asarray(A, float):
-        terms = [f"{float(c)!r} * x{j}" for j, c in enumerate(row) if c != 0.0]
-        rows.append(" + ".join(terms) or "0.0")
-    source = "def matvec(x0, x1, x2, x3, x4, x5):\n    return [" + ", ".join(rows) + "]\n"
-    namespace: dict = {}
-    exec(compile(source, "<sparse_matvec>", "exec"), namespace)
-    return namespace["matvec"]
+        rows.append(" + ".join(f"{float(c)!r} * {n}" for c, n in zip(row, names) if c != 0.0) or "0.0")
+    return rows
 
 
-def make_derivatives(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float):
-    """x_dot(x, force) for the state x = [eta, nu] (lists of floats), as scalar arithmetic.
+_DERIVATIVES_FUNCTION = """\
+def derivatives(state, force):
+    {x} = state
+    f0, f1, f2, f3, f4, f5 = force
+{rhs}
+    return [{dx}]
+"""
 
-    The same physics as plant/dynamics.py's matrices (eq. 1-2, 41-49; tested equal to round-off),
-    written out with every constant bound once: numpy's per-call cost on 6x6 matrices would be most
-    of the time of a step, and a step evaluates this 20 times.
+# classical RK4: {k} is k1 + 2 k2 + 2 k3 + k4 summed left to right, {s} the state at the start of a step
+_ADVANCE_FUNCTION = """\
+def advance(state, force, n, h):
+    {x} = state
+    f0, f1, f2, f3, f4, f5 = force
+    half = 0.5 * h
+    sixth = h / 6.0
+    for _ in range(n):
+        {s} = {x}
+{rhs}
+        {k} = {dx}
+        {x} = {s_half_dx}
+{rhs}
+        {k} = {k_2dx}
+        {x} = {s_half_dx}
+{rhs}
+        {k} = {k_2dx}
+        {x} = {s_h_dx}
+{rhs}
+        {x} = {s_final}
+    return [{x}]
+"""
+
+
+def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float):
+    """(derivatives, advance) for one vehicle and scenario, compiled from _RHS with its constants bound.
+
+    ``derivatives(x, force)`` is x_dot as a list. ``advance(x, force, n, h)`` takes n RK4 steps of
+    length h with the force held and returns the new state; its four evaluations per step are _RHS
+    inlined over local scalars, which removes the calls and lists that cost as much as the physics.
     """
     M = mass_matrix(vehicle)
-    M_nu = sparse_matvec(M)
-    M_inv = sparse_matvec(np.linalg.inv(M))
-    lin = tuple(-getattr(vehicle, n) * s for n, s in zip(LINEAR_DAMPING, scale))
-    quad = tuple(-getattr(vehicle, n) * s for n, s in zip(QUADRATIC_DAMPING, scale))
-    W = vehicle.W
-    WB = W - B
-    gx = vehicle.xG * W - vehicle.xB * B
-    gy = vehicle.yG * W - vehicle.yB * B
-    gz = vehicle.zG * W - vehicle.zB * B
-    rx, ry, rz = payload.r
-    reach, floor = payload.L, payload.floor_z
-    cos, sin = math.cos, math.sin
+    products = dict(zip(("a0", "a1", "a2", "b0", "b1", "b2"), sparse_products(M, NU)))
+    F = [f"F{i}" for i in range(6)]
+    products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(np.linalg.inv(M), F)))
+    rhs = _RHS.format(payload=_PAYLOAD if tension else "", **products)
+    constants = {
+        "cos": math.cos, "sin": math.sin, "THETA_MAX": THETA_MAX, "SingularAttitudeError": SingularAttitudeError,
+        "WB": vehicle.W - B, "tension": tension, "reach": payload.L, "floor": payload.floor_z,
+        "gx": vehicle.xG * vehicle.W - vehicle.xB * B, "gy": vehicle.yG * vehicle.W - vehicle.yB * B,
+        "gz": vehicle.zG * vehicle.W - vehicle.zB * B, **dict(zip(("rx", "ry", "rz"), payload.r)),
+    }
+    for i, (lin, quad, s) in enumerate(zip(LINEAR_DAMPING, QUADRATIC_DAMPING, scale)):
+        constants[f"lin{i}"] = float(-getattr(vehicle, lin) * s)  # Python floats: numpy scalars are slow
+        constants[f"quad{i}"] = float(-getattr(vehicle, quad) * s)
 
-    def derivatives(x, f):
-        _, _, z, phi, theta, psi, u, v, w, p, q, r = x
-        if not abs(theta) < THETA_MAX:
-            raise SingularAttitudeError(theta)
-        cphi, sphi, cth, sth, cpsi, spsi = cos(phi), sin(phi), cos(theta), sin(theta), cos(psi), sin(psi)
-        # J1 = Rzyx and J2 = Tzyx (eq. 49)
-        R01, R02 = -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
-        R11, R12 = cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + spsi * cphi * sth
-        R20, R21, R22 = -sth, cth * sphi, cth * cphi
-        # C(nu) nu = [-(a x nu2); -(a x nu1) - (b x nu2)] with [a; b] = M nu (Fossen's m2c)
-        a0, a1, a2, b0, b1, b2 = M_nu(u, v, w, p, q, r)
-        # generalised force: f + payload - C nu - D nu - g
-        F0 = f[0] + a1 * r - a2 * q - (lin[0] + quad[0] * abs(u)) * u - WB * sth
-        F1 = f[1] + a2 * p - a0 * r - (lin[1] + quad[1] * abs(v)) * v + WB * cth * sphi
-        F2 = f[2] + a0 * q - a1 * p - (lin[2] + quad[2] * abs(w)) * w + WB * cth * cphi
-        F3 = (f[3] + a1 * w - a2 * v + b1 * r - b2 * q - (lin[3] + quad[3] * abs(p)) * p
-              + gy * cth * cphi - gz * cth * sphi)
-        F4 = (f[4] + a2 * u - a0 * w + b2 * p - b0 * r - (lin[4] + quad[4] * abs(q)) * q
-              - gz * sth - gx * cth * cphi)
-        F5 = (f[5] + a0 * v - a1 * u + b0 * q - b1 * p - (lin[5] + quad[5] * abs(r)) * r
-              + gx * cth * sphi + gy * sth)
-        if tension and z + R20 * rx + R21 * ry + R22 * rz + reach < floor:
-            # the hanging payload pulls straight down at r: body force R^T (0, 0, T) and its moment
-            fx, fy, fz = R20 * tension, R21 * tension, R22 * tension
-            F0 += fx
-            F1 += fy
-            F2 += fz
-            F3 += ry * fz - rz * fy
-            F4 += rz * fx - rx * fz
-            F5 += rx * fy - ry * fx
-        tth = sth / cth
-        x_dot = [cpsi * cth * u + R01 * v + R02 * w,
-                 spsi * cth * u + R11 * v + R12 * w,
-                 R20 * u + R21 * v + R22 * w,
-                 p + sphi * tth * q + cphi * tth * r,
-                 cphi * q - sphi * r,
-                 (sphi * q + cphi * r) / cth]
-        x_dot += M_inv(F0, F1, F2, F3, F4, F5)
-        return x_dot
+    def names(fmt):
+        return ", ".join(fmt.format(x=x, s=f"{x}_start", k=f"{x}_sum", dx=f"d{x}") for x in STATE)
 
-    return derivatives
+    def indent(spaces):
+        return "\n".join(" " * spaces + line for line in rhs.splitlines())
+
+    fields = {"x": names("{x}"), "s": names("{s}"), "k": names("{k}"), "dx": names("{dx}"),
+              "s_half_dx": names("{s} + half * {dx}"), "s_h_dx": names("{s} + h * {dx}"),
+              "k_2dx": names("{k} + 2.0 * {dx}"), "s_final": names("{s} + sixth * ({k} + {dx})")}
+    source = (_DERIVATIVES_FUNCTION.format(rhs=indent(4), **fields)
+              + _ADVANCE_FUNCTION.format(rhs=indent(8), **fields))
+    exec(compile(source, "<plant model>", "exec"), constants)
+    return constants["derivatives"], constants["advance"]
 
 
 class Auv:
@@ -192,12 +236,13 @@ class Auv:
         self.tau_applied = [0.0] * 6
 
     def _compile(self) -> None:
-        self.derivatives = make_derivatives(self.vehicle, self.B_total, 1.0 + np.asarray(self.physics.extra_damping),
-                                            self.physics.payload, self.rope_tension_wet)
+        self.derivatives, self.advance = compile_model(
+            self.vehicle, self.B_total, 1.0 + np.asarray(self.physics.extra_damping), self.physics.payload,
+            self.rope_tension_wet)
 
-    # pickling (FMU state): the compiled right-hand side is rebuilt from the parameters, not stored
+    # pickling (FMU state): the compiled model is rebuilt from the parameters, not stored
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "derivatives"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("derivatives", "advance")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -223,15 +268,7 @@ class Auv:
         force = [t + float(d) for t, d in zip(self.tau_applied, w)]
         n = max(1, math.ceil(dt / self.h - 1e-9))
         h = dt / n
-        half, sixth = 0.5 * h, h / 6.0
-        f = self.derivatives
-        x = self.x
-        for _ in range(n):
-            k1 = f(x, force)
-            k2 = f([a + half * b for a, b in zip(x, k1)], force)
-            k3 = f([a + half * b for a, b in zip(x, k2)], force)
-            k4 = f([a + h * b for a, b in zip(x, k3)], force)
-            x = [a + sixth * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+        x = self.advance(self.x, force, n, h)
         if not all(math.isfinite(a) for a in x):
             raise FloatingPointError("the state became non-finite; the step diverged")
         if not abs(x[4]) < THETA_MAX:  # Assumption 1: report the singularity instead of integrating past it

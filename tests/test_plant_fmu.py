@@ -243,7 +243,7 @@ def test_pitch_reaching_ninety_degrees_is_an_error_not_garbage(fmus):
 )
 def test_the_fast_scalar_rhs_equals_the_matrix_model(state, force, offsets, hanging):
     """plant/auv.py integrates a scalar form of plant/dynamics.py's matrices; they must agree."""
-    from plant.auv import Payload, make_derivatives
+    from plant.auv import Payload, compile_model
     from plant.dynamics import damping, m2c, mass_matrix, restoring
     from plant.parameters import load_vehicle
 
@@ -255,7 +255,8 @@ def test_the_fast_scalar_rhs_equals_the_matrix_model(state, force, offsets, hang
     B = v.B + 9.0
     x = np.array(state)
     eta, nu = x[:6], x[6:]
-    fast = make_derivatives(v, B, scale, payload, tension)(list(x), list(force))
+    derivatives, advance = compile_model(v, B, scale, payload, tension)
+    fast = derivatives(list(x), list(force))
     R = Rzyx(*eta[3:])
     f_pay = R.T @ np.array([0.0, 0.0, tension]) if hanging else np.zeros(3)
     tau_pay = np.concatenate([f_pay, np.cross(payload.r, f_pay)])
@@ -263,3 +264,13 @@ def test_the_fast_scalar_rhs_equals_the_matrix_model(state, force, offsets, hang
     rhs = np.array(force) + tau_pay - m2c(M, nu) @ nu - damping(v, nu, scale) @ nu - restoring(v, eta, B)
     reference = np.concatenate([J(eta) @ nu, np.linalg.solve(M, rhs)])
     np.testing.assert_allclose(fast, reference, rtol=1e-10, atol=1e-10)
+
+    # the inlined integrator is the textbook RK4 on those derivatives, to the last bit
+    h, state = 0.01, list(x)
+    for _ in range(3):
+        k1 = derivatives(state, force)
+        k2 = derivatives([a + 0.5 * h * b for a, b in zip(state, k1)], force)
+        k3 = derivatives([a + 0.5 * h * b for a, b in zip(state, k2)], force)
+        k4 = derivatives([a + h * b for a, b in zip(state, k3)], force)
+        state = [a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(state, k1, k2, k3, k4)]
+    assert advance(list(x), force, 3, h) == state
