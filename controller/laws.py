@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.kinematics import J, wrap_angle
+from plant.kinematics import J, rate_rows, rotation_rows, wrap_angle
 
 from .nominal import NominalModel
 from .observer import StaObserver
@@ -20,7 +20,6 @@ from .observer import StaObserver
 LAWS = ("PD", "PID", "RPD", "BS", "RBS")
 BASELINE = {"PD": "PD", "PID": "PID", "RPD": "PD", "BS": "BS", "RBS": "BS"}
 ROBUST = ("RPD", "RBS")
-ANGLES = slice(3, 6)
 
 
 def _six(x) -> np.ndarray:
@@ -57,18 +56,26 @@ class Gains:
 
 @dataclass
 class ControlOutput:
-    tau: np.ndarray  # body frame, saturated: what the plant receives
-    tau_eta: np.ndarray  # earth frame, before saturation
-    e: np.ndarray
-    d_hat: np.ndarray
-    sigma_hat: np.ndarray
+    tau: list  # body frame, saturated: what the plant receives
+    tau_eta: list  # earth frame, before saturation
+    e: list
+    d_hat: list
+    sigma_hat: list
     K_hat: float
     saturated: bool
 
 
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
+
+
 @dataclass
 class Controller:
-    """Sampled observer + control law; call :meth:`update` once per sample time ``Ts``."""
+    """Sampled observer + control law; call :meth:`update` once per sample time ``Ts``.
+
+    Per-sample vectors are lists of floats: the law is a few operations per DOF, for which numpy's
+    per-call cost would be most of the controller's time.
+    """
 
     law: str = "RPD"
     gains: Gains = field(default_factory=Gains)
@@ -83,78 +90,92 @@ class Controller:
             raise ValueError(f"unknown law {self.law!r}; known laws: {', '.join(LAWS)}")
         if not (self.Ts > 0.0 and math.isfinite(self.Ts)):
             raise ValueError(f"sample time Ts = {self.Ts!r} must be > 0")
-        self.mask = np.asarray(self.controlled, bool)
-        self.gains.validate(self.law, self.mask)
-        self.limit = np.asarray(self.tau_max, float)
-        if not np.all(self.limit > 0.0):
+        self.mask = [bool(c) for c in self.controlled]
+        self.gains.validate(self.law, np.asarray(self.mask))
+        self.limit = [float(x) for x in self.tau_max]
+        if not all(x > 0.0 for x in self.limit):
             raise ValueError(f"actuator limits tau_max = {self.tau_max} must all be > 0")
         if self.observer is None:
             self.observer = StaObserver(K1=(1.5, 1.5, 1.5, 2.0, 2.0, 2.0), K2=(2.2, 2.2, 2.2, 4.4, 4.4, 4.4),
                                         Gamma=(1.0,) * 6, h=self.Ts)
         g = self.gains
-        self.Kp, self.Kd, self.Ki = _six(g.Kp), _six(g.Kd), _six(g.Ki)
-        self.Lambda, self.Upsilon = _six(g.Lambda), _six(g.Upsilon)
+        self.Kp, self.Kd, self.Ki = (_six(g.Kp).tolist(), _six(g.Kd).tolist(), _six(g.Ki).tolist())
+        self.Lambda, self.Upsilon = _six(g.Lambda).tolist(), _six(g.Upsilon).tolist()
+        n = self.nominal
+        # M_eta: the yaw rotation J (53) leaves the isotropic translational mass unchanged
+        self.M = [float(x) for x in (n.m, n.m, n.m, n.Ix, n.Iy, n.Iz)]
+        self.M_inv = [1.0 / x for x in self.M]
         self.K_hat = g.K_hat0
-        self.integral = np.zeros(6)
+        self.integral = [0.0] * 6
         self._psi: float | None = None
-        self._f_prev: np.ndarray | None = None
+        self._f_prev: list | None = None
 
     def unwrap_psi(self, psi: float) -> float:
         """Continuous yaw for the observer, whether or not the plant wraps its heading."""
-        self._psi = psi if self._psi is None else self._psi + float(wrap_angle(psi - self._psi))
+        self._psi = psi if self._psi is None else self._psi + wrap_angle(psi - self._psi)
         return self._psi
 
     def update(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot) -> ControlOutput:
-        inputs = np.array([eta, nu, eta_d, eta_d_dot, eta_d_ddot], float)
-        if not np.isfinite(inputs).all():
-            for name, arr in zip(("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot"), inputs):
-                if not np.isfinite(arr).all():
-                    raise ValueError(f"input {name} = {arr.tolist()} is not finite")
-        eta, nu, eta_d, eta_d_dot, eta_d_ddot = inputs
-        z1 = eta.copy()
-        z1[5] = self.unwrap_psi(eta[5])
-        Jk = J(eta)
-        z2 = Jk @ nu
-        e = z1 - eta_d
-        e[ANGLES] = wrap_angle(e[ANGLES])
-        e_dot = z2 - eta_d_dot
+        inputs = {"eta": eta, "nu": nu, "eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot}
+        for name, values in inputs.items():
+            if not all(map(math.isfinite, values)):
+                raise ValueError(f"input {name} = {[float(x) for x in values]} is not finite")
+        M, M_inv, mask, L, U = self.M, self.M_inv, self.mask, self.Lambda, self.Upsilon
+        z1 = [float(x) for x in eta]
+        z1[5] = self.unwrap_psi(z1[5])
+        R, T = rotation_rows(*eta[3:6]), rate_rows(eta[3], eta[4])
+        z2 = _apply(R, nu[:3]) + _apply(T, nu[3:])  # eta_dot = J(eta) nu
+        e = [a - b for a, b in zip(z1, eta_d)]
+        e[3:] = [wrap_angle(a) for a in e[3:]]
+        e_dot = [a - b for a, b in zip(z2, eta_d_dot)]
 
         obs = self.observer
-        d_hat = obs.update(obs.sigma(z1, z2), self._f_prev).copy()
+        d_hat = obs.update(obs.sigma(z1, z2), self._f_prev)
         model = self.nominal
-        Mn = model.M()
-        C, D, g = model.evaluate(z1, z2)
-        F = model.drift(C, D, g, z2)
+        F = [-(b * k) for b, k in zip(model.bias(z1, z2, z2), M_inv)]  # F(z) = -M^-1 (C z2 + D z2 + g), eq. (8)
 
         baseline = BASELINE[self.law]
         if baseline == "BS":
-            e2 = e_dot + self.Lambda * e
-            bracket = eta_d_ddot - e - F + self.Lambda * (self.Lambda * e - e2) - self.Upsilon * e2
-            s, beta = e2, self.gains.beta_BS
+            s = [b + lam * a for a, b, lam in zip(e, e_dot, L)]  # e2
+            beta = self.gains.beta_BS
         else:
-            tau_eta = Mn @ eta_d_ddot + (C + D) @ eta_d_dot + g - self.Kp * e - self.Kd * e_dot
-            if baseline == "PID":
-                tau_eta = tau_eta - self.Ki * self.integral
             s, beta = e_dot, self.gains.beta
         robust = self.law in ROBUST
-        sgn = np.where(self.mask, np.sign(s), 0.0)
+        if robust:  # the STA compensation -d_hat and the adaptive switching term -K_hat sgn(s)
+            K_sgn = [self.K_hat * _sign(x) if c else 0.0 for x, c in zip(s, mask)]
         if baseline == "BS":
+            bracket = [ddot - a - f + lam * (lam * a - e2) - ups * e2
+                       for ddot, a, f, e2, lam, ups in zip(eta_d_ddot, e, F, s, L, U)]
             if robust:
-                bracket = bracket - d_hat - self.K_hat * sgn
-            tau_eta = Mn @ bracket
-        elif robust:
-            tau_eta = tau_eta - Mn @ d_hat - self.K_hat * sgn
-        tau_eta = np.where(self.mask, tau_eta, 0.0)
+                bracket = [b - d - k for b, d, k in zip(bracket, d_hat, K_sgn)]
+            tau_eta = [m * b for m, b in zip(M, bracket)]
+        else:
+            tau_eta = [m * ddot + b - kp * a - kd * ad for m, ddot, b, kp, a, kd, ad in
+                       zip(M, eta_d_ddot, model.bias(z1, z2, eta_d_dot), self.Kp, e, self.Kd, e_dot)]
+            if baseline == "PID":
+                tau_eta = [t - ki * i for t, ki, i in zip(tau_eta, self.Ki, self.integral)]
+            if robust:
+                tau_eta = [t - m * d - k for t, m, d, k in zip(tau_eta, M, d_hat, K_sgn)]
+        tau_eta = [t if c else 0.0 for t, c in zip(tau_eta, mask)]
 
-        tau_cmd = Jk.T @ tau_eta
-        tau = np.clip(tau_cmd, -self.limit, self.limit)
-        saturated = bool(np.any(tau != tau_cmd))
-        tau_eta_applied = np.linalg.solve(Jk.T, tau) if saturated else tau_eta
-        # no integrator or adaptive-gain growth while the actuators cannot follow (anti-windup)
-        free = np.abs(tau_eta_applied - tau_eta) <= 1e-9 * (1.0 + np.abs(tau_eta))
-        if baseline == "PID":
-            self.integral = self.integral + np.where(self.mask & free, e, 0.0) * self.Ts
-        if robust and not saturated:
-            self.K_hat += self.Ts * beta * float(np.linalg.norm(s[self.mask]))
-        self._f_prev = obs.drift(F, z2, model.M_inv() @ tau_eta_applied)
-        return ControlOutput(tau, tau_eta, e, d_hat, obs.sigma_hat.copy(), self.K_hat, saturated)
+        tau_cmd = _apply_transposed(R, tau_eta[:3]) + _apply_transposed(T, tau_eta[3:])
+        tau = [min(max(t, -m), m) for t, m in zip(tau_cmd, self.limit)]
+        saturated = tau != tau_cmd
+        tau_eta_applied = np.linalg.solve(J(np.asarray(eta, float)).T, tau).tolist() if saturated else tau_eta
+        if baseline == "PID":  # no integrator growth while the actuators cannot follow (anti-windup)
+            self.integral = [i + (a if c and abs(ta - t) <= 1e-9 * (1.0 + abs(t)) else 0.0) * self.Ts
+                             for i, a, c, ta, t in zip(self.integral, e, mask, tau_eta_applied, tau_eta)]
+        if robust and not saturated:  # nor adaptive-gain growth
+            self.K_hat += self.Ts * beta * math.sqrt(sum(x * x for x, c in zip(s, mask) if c))
+        self._f_prev = obs.drift(F, z2, [k * t for k, t in zip(M_inv, tau_eta_applied)])
+        return ControlOutput(tau, tau_eta, e, list(d_hat), list(obs.sigma_hat), self.K_hat, saturated)
+
+
+def _apply(A, x) -> list[float]:
+    """A x for a 3x3 of row tuples."""
+    return [r[0] * x[0] + r[1] * x[1] + r[2] * x[2] for r in A]
+
+
+def _apply_transposed(A, x) -> list[float]:
+    """A^T x for a 3x3 of row tuples."""
+    return [A[0][j] * x[0] + A[1][j] * x[1] + A[2][j] * x[2] for j in range(3)]

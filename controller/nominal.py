@@ -41,7 +41,6 @@ class NominalModel:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"parameter nominal.{name} = {getattr(self, name)!r} is not finite")
         object.__setattr__(self, "_M", np.diag([self.m, self.m, self.m, self.Ix, self.Iy, self.Iz]))
-        object.__setattr__(self, "_Minv", np.linalg.inv(self._M))
 
     @staticmethod
     def J(psi: float) -> np.ndarray:
@@ -50,17 +49,6 @@ class NominalModel:
         out = np.eye(6)
         out[:2, :2] = [[c, -s], [s, c]]
         return out
-
-    def M(self) -> np.ndarray:
-        """M_eta: the yaw rotation leaves the isotropic translational mass unchanged."""
-        return self._M
-
-    def M_inv(self) -> np.ndarray:
-        return self._Minv
-
-    def drift(self, C: np.ndarray, D: np.ndarray, g: np.ndarray, eta_dot: np.ndarray) -> np.ndarray:
-        """F(z) = -M^-1 (C eta_dot + D eta_dot + g) of eq. (8)."""
-        return -self._Minv @ ((C + D) @ eta_dot + g)
 
     def evaluate(self, eta: np.ndarray, eta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """C_eta, D_eta and g_eta at one state, sharing the yaw rotation J (53).
@@ -88,3 +76,28 @@ class NominalModel:
             ]
         )
         return C, D, Jn @ body
+
+    def bias(self, eta, eta_dot, x) -> list[float]:
+        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot): :meth:`evaluate`'s matrices applied to
+        x, in plain floats (tested equal to round-off); the controller needs it twice every sample.
+
+        With nu = J^T eta_dot, [a; b] = M nu and y = J^T x, J^T applied to the result is
+        C(nu) y - M J^T J_dot y + D y + g = [y2 x a; y1 x a + y2 x b] + m psi_dot [y1, -y0, 0, ...] + d y + g.
+        """
+        c, s = math.cos(eta[5]), math.sin(eta[5])
+        m, d = self.m, self.d
+        a0, a1, a2 = m * (c * eta_dot[0] + s * eta_dot[1]), m * (c * eta_dot[1] - s * eta_dot[0]), m * eta_dot[2]
+        b0, b1, b2 = self.Ix * eta_dot[3], self.Iy * eta_dot[4], self.Iz * eta_dot[5]
+        y0, y1, y2, y3, y4, y5 = c * x[0] + s * x[1], c * x[1] - s * x[0], x[2], x[3], x[4], x[5]
+        mr = m * eta_dot[5]
+        cth, sth, cphi, sphi = math.cos(eta[4]), math.sin(eta[4]), math.cos(eta[3]), math.sin(eta[3])
+        WB, zBB = self.W - self.B, self.zB * self.B
+        body = (
+            y4 * a2 - y5 * a1 + mr * y1 + d[0] * y0 + WB * sth,
+            y5 * a0 - y3 * a2 - mr * y0 + d[1] * y1 - WB * cth * sphi,
+            y3 * a1 - y4 * a0 + d[2] * y2 - WB * cth * cphi,
+            y1 * a2 - y2 * a1 + y4 * b2 - y5 * b1 + d[3] * y3 - zBB * cth * sphi,
+            y2 * a0 - y0 * a2 + y5 * b0 - y3 * b2 + d[4] * y4 - zBB * sth,
+            y0 * a1 - y1 * a0 + y3 * b1 - y4 * b0 + d[5] * y5,
+        )
+        return [c * body[0] - s * body[1], s * body[0] + c * body[1], *body[2:]]

@@ -19,21 +19,26 @@ The measured evidence for the choice lives in ``tests/test_observer_discretisati
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
 SCHEMES = ("implicit", "explicit")
 
 
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
+
+
 class StaObserver:
-    """Per-DOF STA observer; gains are 6-vectors (diagonal K1, K2, Gamma)."""
+    """Per-DOF STA observer; gains are 6-vectors (diagonal K1, K2, Gamma). Vectors are lists of floats:
+    six scalar updates cost less than the numpy calls that would do them at once."""
 
     def __init__(self, K1, K2, Gamma, h: float, scheme: str = "implicit", substeps: int = 1):
-        self.K1 = np.asarray(K1, float)
-        self.K2 = np.asarray(K2, float)
-        self.Gamma = np.asarray(Gamma, float)
+        self.K1 = [float(k) for k in K1]
+        self.K2 = [float(k) for k in K2]
+        self.Gamma = [float(k) for k in Gamma]
         for name, gains in (("K1", self.K1), ("K2", self.K2), ("Gamma", self.Gamma)):
-            bad = np.flatnonzero(~(gains > 0.0))
-            if bad.size:
+            bad = [i for i, k in enumerate(gains) if not k > 0.0]
+            if bad:
                 raise ValueError(f"observer gain {name}[{bad[0]}] = {gains[bad[0]]!r} must be > 0 "
                                  "(the STA needs positive-definite gains)")
         if scheme not in SCHEMES:
@@ -43,47 +48,60 @@ class StaObserver:
         self.h = h
         self.scheme = scheme
         self.substeps = substeps
-        self.sigma_hat = np.zeros(6)
-        self.d_hat = np.zeros(6)
-        self._sigma_prev: np.ndarray | None = None
+        self.sigma_hat = [0.0] * 6
+        self.d_hat = [0.0] * 6
+        self._sigma_prev: list[float] | None = None
 
-    def sigma(self, z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
+    def sigma(self, z1, z2) -> list[float]:
         """The auxiliary variable (10)."""
-        return z2 + self.Gamma * z1
+        return [b + g * a for a, b, g in zip(z1, z2, self.Gamma)]
 
-    def drift(self, F: np.ndarray, z2: np.ndarray, Minv_tau_eta: np.ndarray) -> np.ndarray:
+    def drift(self, F, z2, Minv_tau_eta) -> list[float]:
         """The known part of sigma_dot (11): F(z) + Gamma z2 + M^-1 tau_eta."""
-        return F + self.Gamma * z2 + Minv_tau_eta
+        return [f + g * b + m for f, b, g, m in zip(F, z2, self.Gamma, Minv_tau_eta)]
 
-    def update(self, sigma: np.ndarray, f_prev: np.ndarray | None) -> np.ndarray:
+    def update(self, sigma, f_prev) -> list[float]:
         """Take the new measurement sigma_k; ``f_prev`` is the drift held over the past sample
         (None at the first sample, which initialises sigma_hat = sigma, d_hat = 0). Returns d_hat."""
+        sigma = [float(x) for x in sigma]
         if self._sigma_prev is None or f_prev is None:
-            self.sigma_hat = sigma.copy()
+            self.sigma_hat = sigma
         elif self.scheme == "implicit":
             self._implicit(sigma, f_prev)
         else:
             self._explicit(sigma, f_prev)
-        self._sigma_prev = sigma.copy()
+        self._sigma_prev = sigma
         return self.d_hat
 
     def _implicit(self, sigma, f):
-        h, k1, k2 = self.h, self.K1, 0.5 * self.K2
-        r = self.sigma_hat + h * (f + self.d_hat) - sigma
-        band = h * h * k2
-        inside = np.abs(r) <= band
-        xi = 0.5 * (-h * k1 + np.sqrt((h * k1) ** 2 + 4.0 * np.maximum(np.abs(r) - band, 0.0)))
-        err = np.where(inside, 0.0, np.sign(r) * xi * xi)
-        sgn = np.where(inside, r / band, np.sign(r))  # the selected element of Sgn(err)
-        self.d_hat = self.d_hat - h * k2 * sgn
-        self.sigma_hat = sigma + err
+        h = self.h
+        sigma_hat, d_hat = [], []
+        for s_hat, d, s, fi, k1, K2 in zip(self.sigma_hat, self.d_hat, sigma, f, self.K1, self.K2):
+            k2 = 0.5 * K2
+            r = s_hat + h * (fi + d) - s
+            band = h * h * k2
+            if abs(r) <= band:
+                err, sgn = 0.0, r / band  # sgn: the selected element of Sgn(err)
+            else:
+                hk1 = h * k1
+                xi = 0.5 * (-hk1 + math.sqrt(hk1 * hk1 + 4.0 * (abs(r) - band)))
+                sgn = _sign(r)
+                err = sgn * xi * xi
+            d_hat.append(d - h * k2 * sgn)
+            sigma_hat.append(s + err)
+        self.sigma_hat, self.d_hat = sigma_hat, d_hat
 
     def _explicit(self, sigma, f):
         n = self.substeps
         h = self.h / n
+        prev = self._sigma_prev
+        sigma_hat, d_hat = list(self.sigma_hat), list(self.d_hat)
         for i in range(n):
-            measured = self._sigma_prev + (sigma - self._sigma_prev) * (i / n)
-            err = self.sigma_hat - measured
-            sigma_hat_dot = f - self.K1 * np.sqrt(np.abs(err)) * np.sign(err) + self.d_hat
-            self.d_hat = self.d_hat - h * self.K2 * 0.5 * np.sign(err)
-            self.sigma_hat = self.sigma_hat + h * sigma_hat_dot
+            for j in range(6):
+                measured = prev[j] + (sigma[j] - prev[j]) * (i / n)
+                err = sigma_hat[j] - measured
+                sgn = _sign(err)
+                sigma_hat_dot = f[j] - self.K1[j] * math.sqrt(abs(err)) * sgn + d_hat[j]
+                d_hat[j] = d_hat[j] - h * self.K2[j] * 0.5 * sgn
+                sigma_hat[j] = sigma_hat[j] + h * sigma_hat_dot
+        self.sigma_hat, self.d_hat = sigma_hat, d_hat

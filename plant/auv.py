@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .dynamics import mass_matrix
-from .kinematics import THETA_MAX, J, Rzyx, SingularAttitudeError
+from .kinematics import THETA_MAX, J, SingularAttitudeError, rotation_rows
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 
 DOF_FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -250,8 +250,9 @@ class Auv:
 
     def payload_depth(self, eta) -> float:
         """Depth the payload would have at the end of the taut rope."""
-        R = Rzyx(eta[3], eta[4], eta[5])
-        return float(eta[2] + R[2] @ np.asarray(self.physics.payload.r) + self.physics.payload.L)
+        rx, ry, rz = self.physics.payload.r
+        down = rotation_rows(eta[3], eta[4], eta[5])[2]
+        return eta[2] + down[0] * rx + down[1] * ry + down[2] * rz + self.physics.payload.L
 
     def rope_tension(self, payload_depth: float) -> float:
         """Tension (N): the payload's wet weight while it hangs, zero once it rests on the floor."""

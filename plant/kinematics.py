@@ -5,6 +5,8 @@ eta = [x y z phi theta psi] in NED (z down, radians); nu = [u v w p q r] in the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # Pitch beyond this is treated as the Euler singularity theta = +-90 deg (Assumption 1). The angle
@@ -17,33 +19,36 @@ def Smtrx(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
-def Rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Body-to-NED rotation J1 (eq. 49 with the (2,3) element corrected, see SPEC)."""
-    cphi, sphi = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cpsi, spsi = np.cos(psi), np.sin(psi)
-    return np.array(
-        [
-            [cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
-            [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + spsi * cphi * sth],
-            [-sth, cth * sphi, cth * cphi],
-        ]
+def rotation_rows(phi: float, theta: float, psi: float) -> tuple:
+    """Body-to-NED rotation J1 as three row tuples (eq. 49 with the (2,3) element corrected, see SPEC).
+    Plain floats: the controller applies it every sample, where a numpy 3x3 would cost more."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    return (
+        (cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth),
+        (spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + spsi * cphi * sth),
+        (-sth, cth * sphi, cth * cphi),
     )
+
+
+def rate_rows(phi: float, theta: float) -> tuple:
+    """Body angular rates to Euler-angle rates J2 as three row tuples (eq. 49); singular at +-90 deg."""
+    if not abs(theta) < THETA_MAX:
+        raise SingularAttitudeError(theta)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, tth = math.cos(theta), math.tan(theta)
+    return ((1.0, sphi * tth, cphi * tth), (0.0, cphi, -sphi), (0.0, sphi / cth, cphi / cth))
+
+
+def Rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """J1 as a matrix."""
+    return np.array(rotation_rows(phi, theta, psi))
 
 
 def Tzyx(phi: float, theta: float) -> np.ndarray:
-    """Body angular rates to Euler-angle rates J2 (eq. 49); singular at theta = +-90 deg."""
-    cphi, sphi = np.cos(phi), np.sin(phi)
-    if not abs(theta) < THETA_MAX:
-        raise SingularAttitudeError(theta)
-    cth, tth = np.cos(theta), np.tan(theta)
-    return np.array(
-        [
-            [1.0, sphi * tth, cphi * tth],
-            [0.0, cphi, -sphi],
-            [0.0, sphi / cth, cphi / cth],
-        ]
-    )
+    """J2 as a matrix."""
+    return np.array(rate_rows(phi, theta))
 
 
 def J(eta: np.ndarray) -> np.ndarray:
@@ -54,9 +59,9 @@ def J(eta: np.ndarray) -> np.ndarray:
     return out
 
 
-def wrap_angle(a):
-    """Wrap an angle (or array) to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi)
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 class SingularAttitudeError(ValueError):

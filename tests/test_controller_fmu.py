@@ -7,8 +7,11 @@ import math
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.laws import Controller, Gains
+from controller.nominal import NominalModel
 from cosim.fmu import FmuError, FmuInstance
 
 from .conftest import simulate
@@ -204,13 +207,39 @@ def test_yaw_error_is_wrapped_and_the_heading_unwrapped(fmus):
     assert max(abs(np.diff(sigma))) < 0.5, f"sigma_hat.psi jumped: {sigma}"
 
 
+@settings(max_examples=100, deadline=None)
+@given(
+    eta=st.lists(st.floats(-1.2, 1.2), min_size=6, max_size=6),
+    rest=st.lists(st.floats(-1.0, 1.0), min_size=24, max_size=24),
+    psi_turns=st.integers(-2, 2),
+)
+def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
+    """The controller works in plain floats; with every DOF controlled and the coupling terms alive it
+    must equal eq. (28) written with the nominal model's matrices C_eta, D_eta, g_eta and J(eta)."""
+    from plant.kinematics import J
+
+    eta[5] += 2.0 * math.pi * psi_turns
+    nu, eta_d, eta_d_dot, eta_d_ddot = (rest[i:i + 6] for i in range(0, 24, 6))
+    c = Controller(law="PD", controlled=(True,) * 6, tau_max=(1e9,) * 6)
+    out = c.update(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
+    Jk = J(np.array(eta))
+    eta_dot = Jk @ np.array(nu)
+    C, D, g = NominalModel().evaluate(np.array(eta), eta_dot)
+    e = np.array(eta) - eta_d
+    e[3:] = (e[3:] + math.pi) % (2.0 * math.pi) - math.pi
+    M = np.diag([28.0, 28.0, 28.0, 0.35, 0.69, 0.65])
+    tau_eta = M @ eta_d_ddot + (C + D) @ eta_d_dot + g - np.array(c.Kp) * e - np.array(c.Kd) * (eta_dot - eta_d_dot)
+    np.testing.assert_allclose(out.tau_eta, tau_eta, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(out.tau, Jk.T @ tau_eta, rtol=1e-10, atol=1e-10)
+
+
 def test_pid_integral_and_adaptive_gain_do_not_wind_up_while_saturated():
     for law in ("PID", "RPD"):
         c = Controller(law=law, tau_max=(65, 65, 5.0, 16, 16, 16), gains=Gains(beta=1.0))
         hold = [0] * 6
         out = [c.update([0, 0, 0.0, 0, 0, 0], hold, [0, 0, 1.0, 0, 0, 0], hold, hold) for _ in range(100)]
         assert all(o.saturated for o in out[1:])
-        assert np.all(c.integral == 0.0) and c.K_hat == 0.0 if law == "PID" else c.K_hat < 1e-9
+        assert c.integral == [0.0] * 6 and c.K_hat == 0.0 if law == "PID" else c.K_hat < 1e-9
         assert out[-1].tau[2] == 5.0
 
 
