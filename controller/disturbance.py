@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 FORCES = ("X", "Y", "Z", "K", "M", "N")
 
 
@@ -40,9 +38,10 @@ class Pulse:
 class PulseTrain:
     def __init__(self, pulses):
         self.pulses = [p.validate(f"pulse{i + 1}") for i, p in enumerate(pulses)]
+        self.active = [p for p in self.pulses if p.amplitude != 0.0]
 
-    def __call__(self, t: float) -> np.ndarray:
-        w = np.zeros(6)
-        for p in self.pulses:
+    def __call__(self, t: float) -> list[float]:
+        w = [0.0] * 6
+        for p in self.active:
             w[p.dof] += p(t)
         return w

@@ -10,9 +10,10 @@ from controller.disturbance import FORCES, Pulse, PulseTrain
 from fmus.fmi import TableSlave, Variable, vector
 
 SLOTS = 10
+OUT = [f"w.{f}" for f in FORCES]
 
 VARIABLES = tuple(
-    vector([f"w.{f}" for f in FORCES], "output", ["N"] * 3 + ["N.m"] * 3, "body-frame disturbance")
+    vector(OUT, "output", ["N"] * 3 + ["N.m"] * 3, "body-frame disturbance")
     + [
         row
         for i in range(1, SLOTS + 1)
@@ -46,4 +47,4 @@ class Disturbance(TableSlave):
         self._publish(t + h)
 
     def _publish(self, t):
-        self.put([f"w.{f}" for f in FORCES], self.train(t))
+        self.put(OUT, self.train(t))

@@ -17,6 +17,9 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
+# What a model raises for bad parameters or inputs, or a state it cannot continue from.
+FAILURES = (ValueError, FloatingPointError, ZeroDivisionError)
+
 # SI base-unit exponents (and factor) of the unit tokens we use, FMI 2.0 BaseUnit attributes.
 _BASE = {
     "m": ({"m": 1}, 1.0),
@@ -107,24 +110,25 @@ class TableSlave(Fmi2Slave):
                     **extra,
                 )
             )
-        # value reference -> name, for the batched accessors below (pythonfmu numbers them in order)
-        self._names = [var.name for var in self.VARIABLES]
-        self._reals = frozenset(i for i, var in enumerate(self.VARIABLES) if type(var.start) is float)
+        # value reference -> name of the Real variables, for the batched accessors below (pythonfmu
+        # numbers the variables in order)
+        self._real_names = {i: var.name for i, var in enumerate(self.VARIABLES) if type(var.start) is float}
 
     # fmi2GetReal / fmi2SetReal in one comprehension: pythonfmu's generic versions check each
     # variable's class and go through a getter per value, which is most of an FMI call's cost.
     def get_real(self, vrs):
-        if not self._reals.issuperset(vrs):
+        v, names = self.v, self._real_names
+        try:
+            return [v[names[r]] for r in vrs]
+        except KeyError:
             return super().get_real(vrs)  # raises pythonfmu's TypeError for a non-Real reference
-        v, names = self.v, self._names
-        return [v[names[r]] for r in vrs]
 
     def set_real(self, vrs, values):
-        if not self._reals.issuperset(vrs):
+        try:
+            names = [self._real_names[r] for r in vrs]
+        except KeyError:
             return super().set_real(vrs, values)
-        v, names = self.v, self._names
-        for r, x in zip(vrs, values):
-            v[names[r]] = x
+        self.v.update(zip(names, values))
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = start_time
@@ -136,22 +140,24 @@ class TableSlave(Fmi2Slave):
         raise NotImplementedError
 
     def exit_initialization_mode(self):
-        self._guard(f"{self.modelName} '{self.instance_name}'", self.initialize)
+        try:
+            self.initialize()
+        except FAILURES as err:
+            self._fail("", err)
 
     def do_step(self, current_time, step_size):
         if self.failure is None:
-            where = f"{self.modelName} '{self.instance_name}' at t = {current_time:.4f} s"
-            self._guard(where, lambda: self.step(current_time, step_size))
+            try:
+                self.step(current_time, step_size)
+            except FAILURES as err:
+                self._fail(f"at t = {current_time:.4f} s", err)
         else:
             self.log(f"refusing to step: {self.failure}", Fmi2Status.error)
         return self.failure is None
 
-    def _guard(self, where: str, action) -> None:
-        try:
-            action()
-        except (ValueError, FloatingPointError, ZeroDivisionError) as err:
-            self.failure = f"{where}: {err}"
-            self.log(self.failure, Fmi2Status.error)
+    def _fail(self, when: str, err: Exception) -> None:
+        self.failure = f"{self.modelName} '{self.instance_name}'{' ' + when if when else ''}: {err}"
+        self.log(self.failure, Fmi2Status.error)
 
     # FMU state: the variable values, the failure flag and the model objects, pickled. pythonfmu's
     # default copies only the variables, which would lose the integrator, observer and RNG states.
@@ -174,8 +180,7 @@ class TableSlave(Fmi2Slave):
         return [self.v[n] for n in names]
 
     def put(self, names, values) -> None:
-        for n, x in zip(names, values):
-            self.v[n] = float(x)
+        self.v.update(zip(names, map(float, values)))
 
     def to_xml(self, model_options=None) -> Element:
         root = super().to_xml(model_options or {})

@@ -12,6 +12,7 @@ from fmus.fmi import TableSlave, Variable, vector
 SLOTS = 8  # waypoints per DOF
 POSE_UNITS = dict(zip(DOFS, ["m"] * 3 + ["rad"] * 3))
 OUT = {"eta_d": "", "eta_d_dot": "/s", "eta_d_ddot": "/s2"}
+OUT_NAMES = [[f"{key}.{d}" for d in DOFS] for key in OUT]
 
 
 def _waypoint_rows():
@@ -54,5 +55,5 @@ class Trajectory(TableSlave):
         self._publish(t + h)
 
     def _publish(self, t):
-        for key, values in zip(OUT, self.reference(t)):
-            self.put([f"{key}.{d}" for d in DOFS], values)
+        for names, values in zip(OUT_NAMES, self.reference(t)):
+            self.put(names, values)

@@ -276,12 +276,11 @@ class Auv:
             raise SingularAttitudeError(x[4])
         self.x = x
 
-    def measure(self) -> np.ndarray:
+    def measure(self) -> list[float]:
         """Measured [eta, nu]: true state plus seeded sensor noise (one draw per call)."""
-        x = np.array(self.x)
         if not self.sensors.enabled:
-            return x
-        return x + self.rng.standard_normal(12) * self.sigma
+            return list(self.x)
+        return (np.array(self.x) + self.rng.standard_normal(12) * self.sigma).tolist()
 
 
 def _check_all(checks) -> None:
