@@ -30,8 +30,9 @@ from fmus.trajectory_fmu import Trajectory
 CLASSES = {"controller": StaController, "plant": AuvPlant, "trajectory": Trajectory, "disturbance": Disturbance}
 
 
-def direct_loop(system, timings: dict):
-    """The four models, in this process, exchanged as the Jacobi master does: no FMI at all."""
+def direct_loop(system, timings: dict, time_models: bool = False):
+    """The four models, in this process, exchanged as the Jacobi master does: no FMI at all.
+    ``time_models`` adds each model's step time to ``timings`` (and the timers' cost to the loop)."""
     slaves = {}
     for comp in system.components:
         slave = CLASSES[comp.name](instance_name=f"direct_{comp.name}")
@@ -55,10 +56,14 @@ def direct_loop(system, timings: dict):
             if names:
                 s.put(names, [outputs[src][i] for src, i in sources])
         t = system.start_time + k * h
-        for n, s in slaves.items():
-            t0 = time.perf_counter()
-            s.step(t, h)
-            timings[f"step.{n}"] += time.perf_counter() - t0
+        if time_models:
+            for n, s in slaves.items():
+                t0 = time.perf_counter()
+                s.step(t, h)
+                timings[f"step.{n}"] += time.perf_counter() - t0
+        else:
+            for s in slaves.values():
+                s.step(t, h)
         outputs = {n: s.get(outputs_of[n]) for n, s in slaves.items()}
     timings["loop"] = time.perf_counter() - start
     return outputs["plant"][outputs_of["plant"].index("eta.z")]
@@ -81,15 +86,18 @@ def main() -> None:
         ssd = write_system(build_system(scenario, "RPD", ensure_fmus()), Path(tmp) / "SystemStructure.ssd")
         system = read_ssd(ssd)
         steps = int(round(system.stop_time / system.step_size))
-        ours, direct, theirs = [], [], []
+        # untimed runs give the loop times; runs that time every call and model give the split
+        ours, direct, ours_split, direct_split, theirs = [], [], [], [], []
         for _ in range(args.repeat):
-            t = {}
-            result = run_system(system, timings=t)
-            ours.append(t)
-            d = {}
-            z = direct_loop(system, d)
-            direct.append(d)
-            assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
+            for timed, runs in ((False, ours), (True, ours_split)):
+                t = {}
+                result = run_system(system, timings=t, time_calls=timed)
+                runs.append(t)
+            for timed, runs in ((False, direct), (True, direct_split)):
+                d = {}
+                z = direct_loop(system, d, time_models=timed)
+                runs.append(d)
+                assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
         for _ in range(max(2, args.repeat // 2)):
             t = {}
             run_with_libcosim(ssd, system.stop_time, timings=t)
@@ -108,21 +116,22 @@ def main() -> None:
           f"ours / libcosim = {median(loop) / median(ll):.2f}")
     us = 1e6 / steps
     names = ["controller", "plant", "trajectory", "disturbance"]
-    model = {n: median([d[f"step.{n}"] for d in direct]) for n in names}
+    model = {n: median([d[f"step.{n}"] for d in direct_split]) for n in names}
     kinds = ("doStep", "getReal", "setReal")
 
     def fmi(t, n):
         return sum(t.get(f"{k}.{n}", 0.0) for k in kinds)
 
-    calls = {n: median([fmi(t, n) for t in ours]) for n in names}
-    fmi_total = median([sum(fmi(t, n) for n in names) for t in ours])
-    bookkeeping = median([t["loop"] - sum(fmi(t, n) for n in names) for t in ours])
-    print(f"  per communication step ({steps} steps), microseconds:")
+    calls = {n: median([fmi(t, n) for t in ours_split]) for n in names}
+    fmi_total = median([sum(fmi(t, n) for n in names) for t in ours_split])
+    bookkeeping = median([t["loop"] - sum(fmi(t, n) for n in names) for t in ours_split])
+    print(f"  per communication step ({steps} steps), microseconds, from runs that time every call "
+          f"(their loop: {median([t['loop'] for t in ours_split]) * us:.1f}):")
     print(f"    FMI calls, excluding the models' own work: {(fmi_total - sum(model.values())) * us:.1f}")
     for n in names:
         print(f"    {n}: model {model[n] * us:.1f} (its FMI calls in total: {calls[n] * us:.1f})")
     print(f"    master bookkeeping (exchange, logging): {bookkeeping * us:.1f}")
-    print(f"    total through FMI: {median(loop) * us:.1f}")
+    print(f"    total through FMI, untimed: {median(loop) * us:.1f}")
     print(f"  load and instantiate the four FMUs: ours {median([t['load'] for t in ours]):.3f} s, "
           f"libcosim {median([t['load'] for t in theirs]):.3f} s")
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.kinematics import J, rate_rows, rotation_rows, wrap_angle
+from plant.kinematics import rate_rows, rotation_rows, wrap_angle
 
 from .nominal import NominalModel
 from .observer import StaObserver
@@ -161,7 +161,7 @@ class Controller:
         tau_cmd = _apply_transposed(R, tau_eta[:3]) + _apply_transposed(T, tau_eta[3:])
         tau = [min(max(t, -m), m) for t, m in zip(tau_cmd, self.limit)]
         saturated = tau != tau_cmd
-        tau_eta_applied = np.linalg.solve(J(np.asarray(eta, float)).T, tau).tolist() if saturated else tau_eta
+        tau_eta_applied = _earth_from_body(R, eta[3], eta[4], tau) if saturated else tau_eta
         if baseline == "PID":  # no integrator growth while the actuators cannot follow (anti-windup)
             self.integral = [i + (a if c and abs(ta - t) <= 1e-9 * (1.0 + abs(t)) else 0.0) * self.Ts
                              for i, a, c, ta, t in zip(self.integral, e, mask, tau_eta_applied, tau_eta)]
@@ -174,6 +174,14 @@ class Controller:
 def _apply(A, x) -> list[float]:
     """A x for a 3x3 of row tuples."""
     return [r[0] * x[0] + r[1] * x[1] + r[2] * x[2] for r in A]
+
+
+def _earth_from_body(R, phi: float, theta: float, tau) -> list[float]:
+    """J^-T tau: R^-T = R, and T^-T from the closed form T^-1 = [[1, 0, -s0], [0, c1, c0 s1], [0, -s1, c0 c1]]
+    (s0 = sin theta, c1 = cos phi, ...)."""
+    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    K, M, N = tau[3:]
+    return _apply(R, tau[:3]) + [K, cphi * M - sphi * N, -sth * K + cth * sphi * M + cth * cphi * N]
 
 
 def _apply_transposed(A, x) -> list[float]:

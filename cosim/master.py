@@ -67,11 +67,13 @@ def run_system(
     stop_time: float | None = None,
     progress: Callable[[float, float], None] | None = None,
     timings: dict | None = None,
+    time_calls: bool = False,
 ) -> Result:
     """Run ``system`` from its start to ``stop_time`` (default: its default experiment).
 
-    ``timings``, if given, receives seconds spent loading (``load``), in the loop (``loop``) and in
-    each FMI call kind per component (``doStep.plant``, ``getReal.plant`` ...), for benchmarks."""
+    ``timings``, if given, receives seconds spent loading (``load``) and in the loop (``loop``); with
+    ``time_calls`` also in each FMI call kind per component (``doStep.plant``, ``getReal.plant`` ...),
+    for benchmarks; timing every call slows the loop by a few percent."""
     if algorithm not in ALGORITHMS:
         raise CosimError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     h = system.step_size
@@ -98,7 +100,7 @@ def run_system(
 
     try:
         start = time.perf_counter()
-        result = _loop(system, instances, algorithm, h, t0, steps, progress, timings)
+        result = _loop(system, instances, algorithm, h, t0, steps, progress, timings if time_calls else None)
         if timings is not None:
             timings["loop"] = time.perf_counter() - start
         return result
@@ -150,9 +152,10 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Resu
         step = {n: _timed(f, f"doStep.{n}", timings) for n, f in step.items()}
     times = (t0 + h * np.arange(steps + 1)).tolist()
     receivers = [n for n in order if n in write]
+    readers = [read[n] for n in order]
     rows, error = [], None
     try:
-        row = [x for n in order for x in read[n]()]
+        row = [x for r in readers for x in r()]
         for k in range(steps + 1):
             rows.append(row)
             if k == steps:
@@ -163,7 +166,9 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Resu
                     write[n](gather[n](row))
                 for n in order:
                     step[n](t)
-                row = [x for n in order for x in read[n]()]
+                row = []
+                for r in readers:
+                    row += r()
             else:
                 row = row[:]  # the newest outputs of the components stepped so far
                 for n in order:

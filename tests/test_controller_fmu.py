@@ -233,6 +233,18 @@ def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
     np.testing.assert_allclose(out.tau, Jk.T @ tau_eta, rtol=1e-10, atol=1e-10)
 
 
+@settings(max_examples=100, deadline=None)
+@given(eta=st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6),
+       tau=st.lists(st.floats(-100.0, 100.0), min_size=6, max_size=6))
+def test_saturated_force_is_carried_back_to_the_earth_frame_exactly(eta, tau):
+    """While saturated, anti-windup and the observer use the earth-frame force that was applied: J^-T tau."""
+    from controller.laws import _earth_from_body
+    from plant.kinematics import J, rotation_rows
+
+    tau_eta = _earth_from_body(rotation_rows(*eta[3:]), eta[3], eta[4], tau)
+    np.testing.assert_allclose(J(np.array(eta)).T @ tau_eta, tau, rtol=1e-12, atol=1e-11)
+
+
 def test_pid_integral_and_adaptive_gain_do_not_wind_up_while_saturated():
     for law in ("PID", "RPD"):
         c = Controller(law=law, tau_max=(65, 65, 5.0, 16, 16, 16), gains=Gains(beta=1.0))
