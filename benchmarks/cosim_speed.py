@@ -1,6 +1,6 @@
 """Speed of the default paper scenario (70 s, RPD, 1,400 communication steps).
 
-    python benchmarks/cosim_speed.py [--repeat 5]
+    python benchmarks/cosim_speed.py [--repeat 7]
 
 Prints, as medians over the repeats with the spread (min..max) as the machine's noise:
 the real-time factor through FMI with our master (after loading); the same models called directly in
@@ -79,7 +79,7 @@ def spread(values, scale=1.0, fmt="{:.3f}"):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
     scenario = load_scenario("s1_nominal")
     with tempfile.TemporaryDirectory() as tmp:
