@@ -6,7 +6,8 @@ Prints, as medians over the repeats with the spread (min..max) as the machine's 
 the real-time factor through FMI with our master (after loading); the same models called directly in
 one Python loop with no FMI (the FMU classes themselves, constructed in this process); the same SSP
 system in libcosim; the time per communication step split into FMI calls, plant, controller, the
-sources and master bookkeeping; and the time to load and instantiate the FMUs.
+sources and master bookkeeping; the time to load and instantiate the FMUs; and the cost of one plant
+RHS evaluation, one plant step and one controller sample outside any FMU.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ import argparse
 import statistics
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
+from controller.laws import Controller
 from cosim.api import ensure_fmus
 from cosim.libcosim import run_with_libcosim
 from cosim.master import run_system
@@ -26,6 +29,8 @@ from fmus.auv_plant_fmu import AuvPlant
 from fmus.disturbance_fmu import Disturbance
 from fmus.sta_controller_fmu import StaController
 from fmus.trajectory_fmu import Trajectory
+from plant.auv import Auv
+from plant.parameters import load_vehicle
 
 CLASSES = {"controller": StaController, "plant": AuvPlant, "trajectory": Trajectory, "disturbance": Disturbance}
 
@@ -67,6 +72,23 @@ def direct_loop(system, timings: dict, time_models: bool = False):
         outputs = {n: s.get(outputs_of[n]) for n, s in slaves.items()}
     timings["loop"] = time.perf_counter() - start
     return outputs["plant"][outputs_of["plant"].index("eta.z")]
+
+
+def model_costs(repeat: int) -> dict:
+    """Microseconds, best of ``repeat``: one plant RHS evaluation, one 50 ms plant step (10 ms RK4),
+    one controller sample (RPD), on a moving state, outside any FMU."""
+    vehicle = load_vehicle("leonard")
+    auv = Auv(vehicle, eta0=(0.0, 0.0, 0.5, 0.05, 0.03, 0.2), nu0=(0.1, 0.02, 0.03, 0.01, 0.02, 0.03))
+    force = [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
+    controller = Controller(law="RPD")
+    eta, nu = auv.x[:6], auv.x[6:]
+    reference = ([0.0, 0.0, 0.6, 0.0, 0.0, 0.3], [0.0, 0.0, 0.01, 0.0, 0.0, 0.01], [0.0] * 6)
+    cases = {
+        "plant RHS evaluation": (lambda: auv.derivatives(auv.x, force), 20000),
+        "plant step of 50 ms": (lambda: auv.step(0.05, force), 1000),
+        "controller sample": (lambda: controller.update(eta, nu, *reference), 5000),
+    }
+    return {name: min(timeit.repeat(fn, number=n, repeat=repeat)) / n * 1e6 for name, (fn, n) in cases.items()}
 
 
 def median(values):
@@ -134,6 +156,9 @@ def main() -> None:
     print(f"    total through FMI, untimed: {median(loop) * us:.1f}")
     print(f"  load and instantiate the four FMUs: ours {median([t['load'] for t in ours]):.3f} s, "
           f"libcosim {median([t['load'] for t in theirs]):.3f} s")
+    print(f"  the models alone, no FMU, microseconds (best of {args.repeat}):")
+    for name, us_per_call in model_costs(args.repeat).items():
+        print(f"    {name}: {us_per_call:.1f}")
 
 
 if __name__ == "__main__":
