@@ -181,15 +181,17 @@ def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: 
     F = [f"F{i}" for i in range(6)]
     products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(np.linalg.inv(M), F)))
     rhs = _RHS.format(payload=_PAYLOAD if tension else "", **products)
-    constants = {
-        "cos": math.cos, "sin": math.sin, "THETA_MAX": THETA_MAX, "SingularAttitudeError": SingularAttitudeError,
+    numbers = {
         "WB": vehicle.W - B, "tension": tension, "reach": payload.L, "floor": payload.floor_z,
         "gx": vehicle.xG * vehicle.W - vehicle.xB * B, "gy": vehicle.yG * vehicle.W - vehicle.yB * B,
         "gz": vehicle.zG * vehicle.W - vehicle.zB * B, **dict(zip(("rx", "ry", "rz"), payload.r)),
     }
     for i, (lin, quad, s) in enumerate(zip(LINEAR_DAMPING, QUADRATIC_DAMPING, scale)):
-        constants[f"lin{i}"] = float(-getattr(vehicle, lin) * s)  # Python floats: numpy scalars are slow
-        constants[f"quad{i}"] = float(-getattr(vehicle, quad) * s)
+        numbers[f"lin{i}"] = -getattr(vehicle, lin) * s
+        numbers[f"quad{i}"] = -getattr(vehicle, quad) * s
+    # Python floats: one numpy scalar here would make every state variable one, at numpy's speed
+    constants = {name: float(x) for name, x in numbers.items()}
+    constants.update(cos=math.cos, sin=math.sin, THETA_MAX=THETA_MAX, SingularAttitudeError=SingularAttitudeError)
 
     def names(fmt):
         return ", ".join(fmt.format(x=x, s=f"{x}_start", k=f"{x}_sum", dx=f"d{x}") for x in STATE)

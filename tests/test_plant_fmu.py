@@ -234,6 +234,17 @@ def test_pitch_reaching_ninety_degrees_is_an_error_not_garbage(fmus):
     print(err.value)
 
 
+def test_the_integrated_state_stays_plain_floats():
+    """One numpy scalar among the model's constants turns every state variable into one, and the
+    plant then runs at numpy's per-operation speed (about 3x slower) with the same numbers."""
+    from plant.auv import Auv, ScenarioPhysics
+    from plant.parameters import load_vehicle
+
+    auv = Auv(load_vehicle("leonard"), ScenarioPhysics(floater_B=9.0, extra_damping=(0.2,) * 6), nu0=(0.1,) * 6)
+    auv.step(0.05, np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]), np.ones(6))
+    assert {type(a) for a in auv.x + auv.tau_applied + auv.measure()} == {float}
+
+
 @settings(max_examples=150, deadline=None)
 @given(
     state=st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12),
