@@ -15,7 +15,7 @@ import numpy as np
 from plant.kinematics import rate_rows, rotation_rows, wrap_angle
 
 from .nominal import NominalModel
-from .observer import StaObserver
+from .observer import StaObserver, sign
 
 LAWS = ("PD", "PID", "RPD", "BS", "RBS")
 BASELINE = {"PD": "PD", "PID": "PID", "RPD": "PD", "BS": "BS", "RBS": "BS"}
@@ -63,10 +63,6 @@ class ControlOutput:
     sigma_hat: list
     K_hat: float
     saturated: bool
-
-
-def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
 
 
 @dataclass
@@ -142,7 +138,7 @@ class Controller:
             s, beta = e_dot, self.gains.beta
         robust = self.law in ROBUST
         if robust:  # the STA compensation -d_hat and the adaptive switching term -K_hat sgn(s)
-            K_sgn = [self.K_hat * _sign(x) if c else 0.0 for x, c in zip(s, mask)]
+            K_sgn = [self.K_hat * sign(x) if c else 0.0 for x, c in zip(s, mask)]
         if baseline == "BS":
             bracket = [ddot - a - f + lam * (lam * a - e2) - ups * e2
                        for ddot, a, f, e2, lam, ups in zip(eta_d_ddot, e, F, s, L, U)]

@@ -24,7 +24,8 @@ import math
 SCHEMES = ("implicit", "explicit")
 
 
-def _sign(x: float) -> float:
+def sign(x: float) -> float:
+    """sgn(x) of a float, 0 at 0 (numpy's sign without the call)."""
     return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
 
 
@@ -85,7 +86,7 @@ class StaObserver:
             else:
                 hk1 = h * k1
                 xi = 0.5 * (-hk1 + math.sqrt(hk1 * hk1 + 4.0 * (abs(r) - band)))
-                sgn = _sign(r)
+                sgn = sign(r)
                 err = sgn * xi * xi
             d_hat.append(d - h * k2 * sgn)
             sigma_hat.append(s + err)
@@ -100,7 +101,7 @@ class StaObserver:
             for j in range(6):
                 measured = prev[j] + (sigma[j] - prev[j]) * (i / n)
                 err = sigma_hat[j] - measured
-                sgn = _sign(err)
+                sgn = sign(err)
                 sigma_hat_dot = f[j] - self.K1[j] * math.sqrt(abs(err)) * sgn + d_hat[j]
                 d_hat[j] = d_hat[j] - h * self.K2[j] * 0.5 * sgn
                 sigma_hat[j] = sigma_hat[j] + h * sigma_hat_dot
