@@ -128,7 +128,8 @@ class Controller:
         obs = self.observer
         d_hat = obs.update(obs.sigma(z1, z2), self._f_prev)
         model = self.nominal
-        F = [-(b * k) for b, k in zip(model.bias(z1, z2, z2), M_inv)]  # F(z) = -M^-1 (C z2 + D z2 + g), eq. (8)
+        bias_z2, bias_ref = model.bias(z1, z2, z2, eta_d_dot)
+        F = [-(b * k) for b, k in zip(bias_z2, M_inv)]  # F(z) = -M^-1 (C z2 + D z2 + g), eq. (8)
 
         baseline = BASELINE[self.law]
         if baseline == "BS":
@@ -147,7 +148,7 @@ class Controller:
             tau_eta = [m * b for m, b in zip(M, bracket)]
         else:
             tau_eta = [m * ddot + b - kp * a - kd * ad for m, ddot, b, kp, a, kd, ad in
-                       zip(M, eta_d_ddot, model.bias(z1, z2, eta_d_dot), self.Kp, e, self.Kd, e_dot)]
+                       zip(M, eta_d_ddot, bias_ref, self.Kp, e, self.Kd, e_dot)]
             if baseline == "PID":
                 tau_eta = [t - ki * i for t, ki, i in zip(tau_eta, self.Ki, self.integral)]
             if robust:

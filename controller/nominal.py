@@ -77,9 +77,10 @@ class NominalModel:
         )
         return C, D, Jn @ body
 
-    def bias(self, eta, eta_dot, x) -> list[float]:
-        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot): :meth:`evaluate`'s matrices applied to
-        x, in plain floats (tested equal to round-off); the controller needs it twice every sample.
+    def bias(self, eta, eta_dot, *xs) -> list[list[float]]:
+        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) for each x: :meth:`evaluate`'s matrices
+        applied to x, in plain floats (tested equal to round-off). The controller needs it for eta_dot
+        and for the reference velocity every sample, so the state's part is computed once for both.
 
         With nu = J^T eta_dot, [a; b] = M nu and y = J^T x, J^T applied to the result is
         C(nu) y - M J^T J_dot y + D y + g = [y2 x a; y1 x a + y2 x b] + m psi_dot [y1, -y0, 0, ...] + d y + g.
@@ -88,16 +89,19 @@ class NominalModel:
         m, d = self.m, self.d
         a0, a1, a2 = m * (c * eta_dot[0] + s * eta_dot[1]), m * (c * eta_dot[1] - s * eta_dot[0]), m * eta_dot[2]
         b0, b1, b2 = self.Ix * eta_dot[3], self.Iy * eta_dot[4], self.Iz * eta_dot[5]
-        y0, y1, y2, y3, y4, y5 = c * x[0] + s * x[1], c * x[1] - s * x[0], x[2], x[3], x[4], x[5]
         mr = m * eta_dot[5]
         cth, sth, cphi, sphi = math.cos(eta[4]), math.sin(eta[4]), math.cos(eta[3]), math.sin(eta[3])
         WB, zBB = self.W - self.B, self.zB * self.B
-        body = (
-            y4 * a2 - y5 * a1 + mr * y1 + d[0] * y0 + WB * sth,
-            y5 * a0 - y3 * a2 - mr * y0 + d[1] * y1 - WB * cth * sphi,
-            y3 * a1 - y4 * a0 + d[2] * y2 - WB * cth * cphi,
-            y1 * a2 - y2 * a1 + y4 * b2 - y5 * b1 + d[3] * y3 - zBB * cth * sphi,
-            y2 * a0 - y0 * a2 + y5 * b0 - y3 * b2 + d[4] * y4 - zBB * sth,
-            y0 * a1 - y1 * a0 + y3 * b1 - y4 * b0 + d[5] * y5,
-        )
-        return [c * body[0] - s * body[1], s * body[0] + c * body[1], *body[2:]]
+        out = []
+        for x in xs:
+            y0, y1, y2, y3, y4, y5 = c * x[0] + s * x[1], c * x[1] - s * x[0], x[2], x[3], x[4], x[5]
+            body = (
+                y4 * a2 - y5 * a1 + mr * y1 + d[0] * y0 + WB * sth,
+                y5 * a0 - y3 * a2 - mr * y0 + d[1] * y1 - WB * cth * sphi,
+                y3 * a1 - y4 * a0 + d[2] * y2 - WB * cth * cphi,
+                y1 * a2 - y2 * a1 + y4 * b2 - y5 * b1 + d[3] * y3 - zBB * cth * sphi,
+                y2 * a0 - y0 * a2 + y5 * b0 - y3 * b2 + d[4] * y4 - zBB * sth,
+                y0 * a1 - y1 * a0 + y3 * b1 - y4 * b0 + d[5] * y5,
+            )
+            out.append([c * body[0] - s * body[1], s * body[0] + c * body[1], *body[2:]])
+        return out
