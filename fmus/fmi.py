@@ -143,20 +143,20 @@ class TableSlave(Fmi2Slave):
         try:
             self.initialize()
         except FAILURES as err:
-            self._fail("", err)
+            self._fail(f"{self.modelName} '{self.instance_name}'", err)
 
     def do_step(self, current_time, step_size):
         if self.failure is None:
             try:
                 self.step(current_time, step_size)
             except FAILURES as err:
-                self._fail(f"at t = {current_time:.4f} s", err)
+                self._fail(f"{self.modelName} '{self.instance_name}' at t = {current_time:.4f} s", err)
         else:
             self.log(f"refusing to step: {self.failure}", Fmi2Status.error)
         return self.failure is None
 
-    def _fail(self, when: str, err: Exception) -> None:
-        self.failure = f"{self.modelName} '{self.instance_name}'{' ' + when if when else ''}: {err}"
+    def _fail(self, where: str, err: Exception) -> None:
+        self.failure = f"{where}: {err}"
         self.log(self.failure, Fmi2Status.error)
 
     # FMU state: the variable values, the failure flag and the model objects, pickled. pythonfmu's
