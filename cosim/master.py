@@ -153,9 +153,16 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Resu
     times = (t0 + h * np.arange(steps + 1)).tolist()
     receivers = [n for n in order if n in write]
     readers = [read[n] for n in order]
+
+    def read_row() -> list[float]:
+        row = []
+        for r in readers:
+            row += r()
+        return row
+
     rows, error = [], None
     try:
-        row = [x for r in readers for x in r()]
+        row = read_row()
         for k in range(steps + 1):
             rows.append(row)
             if k == steps:
@@ -166,9 +173,7 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Resu
                     write[n](gather[n](row))
                 for n in order:
                     step[n](t)
-                row = []
-                for r in readers:
-                    row += r()
+                row = read_row()
             else:
                 row = row[:]  # the newest outputs of the components stepped so far
                 for n in order:
