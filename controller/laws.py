@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from plant.kinematics import rate_rows, rotation_rows, wrap_angle
 
 from .nominal import NominalModel
@@ -22,8 +20,9 @@ BASELINE = {"PD": "PD", "PID": "PID", "RPD": "PD", "BS": "BS", "RBS": "BS"}
 ROBUST = ("RPD", "RBS")
 
 
-def _six(x) -> np.ndarray:
-    return np.asarray(x, float) * np.ones(6)
+def _six(x) -> list[float]:
+    """A per-DOF gain as six floats: a 6-sequence, or one number for every DOF."""
+    return [float(a) for a in x] if hasattr(x, "__len__") else [float(x)] * 6
 
 
 @dataclass(frozen=True)
@@ -39,12 +38,12 @@ class Gains:
     beta_BS: float = 0.01  # RBS: K_hat_dot = beta_BS ||e2||  (40)
     K_hat0: float = 0.0
 
-    def validate(self, law: str, controlled: np.ndarray) -> Gains:
+    def validate(self, law: str, controlled) -> Gains:
         needed = {"PD": ("Kp", "Kd"), "PID": ("Kp", "Kd", "Ki"), "BS": ("Lambda", "Upsilon")}[BASELINE[law]]
         dofs = ("x", "y", "z", "phi", "theta", "psi")
         for name in needed:
             values = _six(getattr(self, name))
-            for i in np.flatnonzero(controlled):
+            for i in (i for i, c in enumerate(controlled) if c):
                 if not values[i] > 0.0:
                     raise ValueError(f"gain {name}.{dofs[i]} = {values[i]!r} must be > 0 for {law} "
                                      "(positive definite)")
@@ -87,7 +86,7 @@ class Controller:
         if not (self.Ts > 0.0 and math.isfinite(self.Ts)):
             raise ValueError(f"sample time Ts = {self.Ts!r} must be > 0")
         self.mask = [bool(c) for c in self.controlled]
-        self.gains.validate(self.law, np.asarray(self.mask))
+        self.gains.validate(self.law, self.mask)
         self.limit = [float(x) for x in self.tau_max]
         if not all(x > 0.0 for x in self.limit):
             raise ValueError(f"actuator limits tau_max = {self.tau_max} must all be > 0")
@@ -95,8 +94,8 @@ class Controller:
             self.observer = StaObserver(K1=(1.5, 1.5, 1.5, 2.0, 2.0, 2.0), K2=(2.2, 2.2, 2.2, 4.4, 4.4, 4.4),
                                         Gamma=(1.0,) * 6, h=self.Ts)
         g = self.gains
-        self.Kp, self.Kd, self.Ki = (_six(g.Kp).tolist(), _six(g.Kd).tolist(), _six(g.Ki).tolist())
-        self.Lambda, self.Upsilon = _six(g.Lambda).tolist(), _six(g.Upsilon).tolist()
+        self.Kp, self.Kd, self.Ki = _six(g.Kp), _six(g.Kd), _six(g.Ki)
+        self.Lambda, self.Upsilon = _six(g.Lambda), _six(g.Upsilon)
         n = self.nominal
         # M_eta: the yaw rotation J (53) leaves the isotropic translational mass unchanged
         self.M = [float(x) for x in (n.m, n.m, n.m, n.Ix, n.Iy, n.Iz)]

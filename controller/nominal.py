@@ -4,16 +4,13 @@ The nominal body-frame model is diagonal (eq. 50, 51) with the restoring vector 
 (pitch row -z_B B s(theta), see SPEC). It is carried into the earth frame with the simplified
 J of eq. (53), which rotates only in yaw, through eq. (4):
     M_eta = J^-T M J^-1,  C_eta = J^-T (C(nu) - M J^-1 J_dot) J^-1,  D_eta = J^-T D J^-1,  g_eta = J^-T g.
+Standard library only: the controller FMU runs this module.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
-
-from plant.dynamics import m2c
 
 
 @dataclass(frozen=True)
@@ -40,47 +37,12 @@ class NominalModel:
         for name in ("W", "B", "zB"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"parameter nominal.{name} = {getattr(self, name)!r} is not finite")
-        object.__setattr__(self, "_M", np.diag([self.m, self.m, self.m, self.Ix, self.Iy, self.Iz]))
-
-    @staticmethod
-    def J(psi: float) -> np.ndarray:
-        """The simplified transformation (53): yaw rotation of the translations only."""
-        c, s = math.cos(psi), math.sin(psi)
-        out = np.eye(6)
-        out[:2, :2] = [[c, -s], [s, c]]
-        return out
-
-    def evaluate(self, eta: np.ndarray, eta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """C_eta, D_eta and g_eta at one state, sharing the yaw rotation J (53).
-
-        C_eta = J (C(nu) - M J^T J_dot) J^T with nu = J^T eta_dot, where J^T J_dot = S(psi_dot e_z) in the
-        translational block; D_eta = J D J^T (51); g_eta = J g with g of (52) for r_G = 0.
-        """
-        Jn = self.J(eta[5])
-        nu = Jn.T @ eta_dot
-        JtJdot = np.zeros((6, 6))
-        JtJdot[0, 1], JtJdot[1, 0] = -eta_dot[5], eta_dot[5]
-        C = Jn @ (m2c(self._M, nu) - self._M @ JtJdot) @ Jn.T
-        D = Jn @ np.diag(self.d) @ Jn.T
-        phi, theta = eta[3], eta[4]
-        WB = self.W - self.B
-        zBB = self.zB * self.B
-        body = np.array(
-            [
-                WB * math.sin(theta),
-                -WB * math.cos(theta) * math.sin(phi),
-                -WB * math.cos(theta) * math.cos(phi),
-                -zBB * math.cos(theta) * math.sin(phi),
-                -zBB * math.sin(theta),
-                0.0,
-            ]
-        )
-        return C, D, Jn @ body
 
     def bias(self, eta, eta_dot, *xs) -> list[list[float]]:
-        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) for each x: :meth:`evaluate`'s matrices
-        applied to x, in plain floats (tested equal to round-off). The controller needs it for eta_dot
-        and for the reference velocity every sample, so the state's part is computed once for both.
+        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) for each x: the matrices of
+        :func:`controller.nominal_matrices.evaluate` applied to x, in plain floats (tested equal to
+        round-off). The controller needs it for eta_dot and for the reference velocity every sample,
+        so the state's part is computed once for both.
 
         With nu = J^T eta_dot, [a; b] = M nu and y = J^T x, J^T applied to the result is
         C(nu) y - M J^T J_dot y + D y + g = [y2 x a; y1 x a + y2 x b] + m psi_dot [y1, -y0, 0, ...] + d y + g.

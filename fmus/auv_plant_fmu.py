@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-# isort: off
-import fmus  # noqa: F401  first of all: in a host that is not our Python it makes numpy importable
-# isort: on
-
 from fmus.fmi import TableSlave, Variable, vector
 from plant.auv import DOF_FORCES, ETA, NU, Auv, Payload, ScenarioPhysics, Sensors
 from plant.parameters import VEHICLE_PARAMETERS, Vehicle, parameter_set

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-# isort: off
-import fmus  # noqa: F401  first of all: in a host that is not our Python it makes numpy importable
-# isort: on
-
 from controller.disturbance import FORCES, Pulse, PulseTrain
 from fmus.fmi import TableSlave, Variable, vector
 

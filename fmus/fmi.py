@@ -3,6 +3,13 @@
 A slave lists its variables once (``VARIABLES``); this module registers them with pythonfmu, keeps
 their values in ``self.v`` and writes a model description that strict importers accept: SI units
 with base-unit exponents, min/max, output dependencies and the InitialUnknowns pythonfmu omits.
+
+No exception crosses the FMI boundary. pythonfmu's binary turns one into fmi2Fatal and then releases
+the instance's Python references twice, so a later instantiation crashes the host. Every entry point
+pythonfmu calls is therefore guarded here: a bad value reference, a call in the wrong state, a model
+that cannot go on are logged with status error, naming the variable and value at fault, and the
+call returns what FMI allows (values of NaN, a refused step). The loader shim (``fmus/loader.c``)
+turns a call during which an error was logged into fmi2Error for the host.
 """
 
 from __future__ import annotations
@@ -13,12 +20,10 @@ import re
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
-
-# What a model raises for bad parameters or inputs, or a state it cannot continue from.
-FAILURES = (ValueError, FloatingPointError, ZeroDivisionError)
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Integer, Real
 
 # SI base-unit exponents (and factor) of the unit tokens we use, FMI 2.0 BaseUnit attributes.
 _BASE = {
@@ -29,6 +34,8 @@ _BASE = {
     "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
     "deg": ({"rad": 1}, math.pi / 180.0),
 }
+_KINDS = {bool: "Boolean", int: "Integer", float: "Real"}
+_CLASSES = {"Boolean": Boolean, "Integer": Integer, "Real": Real}
 
 
 def base_unit(unit: str) -> tuple[dict[str, int], float]:
@@ -61,6 +68,10 @@ class Variable:
     min: float | None = None
     max: float | None = None
 
+    @property
+    def kind(self) -> str:
+        return _KINDS[type(self.start)]
+
 
 def vector(names, causality: str, units, description: str, starts=None) -> list[Variable]:
     """Rows for the components of a vector quantity (``tau.X`` ... ``tau.N``)."""
@@ -71,14 +82,16 @@ def vector(names, causality: str, units, description: str, starts=None) -> list[
     ]
 
 
+class CallRefused(Exception):
+    """An FMI call that the standard does not allow here (wrong state, bad reference or value)."""
+
+
 class TableSlave(Fmi2Slave):
     """pythonfmu slave whose variables come from the class attribute ``VARIABLES``.
 
-    Subclasses implement ``initialize()`` and ``step(t, h)`` and raise ``ValueError`` (or
-    ``FloatingPointError``) with a message naming the bad variable. No exception may cross the FMI
-    boundary: pythonfmu turns it into fmi2Fatal and its binary cannot then free the instance safely.
-    Instead the message is logged with status error and every later doStep returns fmi2Discard, so
-    the host sees the failure, reads why, and can still free the instance.
+    Subclasses implement ``initialize()`` and ``step(t, h)`` and raise ``ValueError`` with a message
+    naming the bad variable; any exception is logged with status error, and every later doStep is
+    refused, so the host sees the failure, reads why, and can still free the instance.
     """
 
     VARIABLES: tuple[Variable, ...] = ()
@@ -92,96 +105,187 @@ class TableSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.default_experiment = self.DEFAULT_EXPERIMENT
         self.failure: str | None = None
+        self.phase = "instantiated"  # -> initialization -> stepping -> terminated
         self.start_time = 0.0
         self.v: dict[str, float | int | bool] = {}
-        for var in self.VARIABLES:
-            self.v[var.name] = var.start
-            kind = {bool: Boolean, int: Integer, float: Real}[type(var.start)]
-            extra = {}
-            if var.causality == "parameter":
-                extra["variability"] = Fmi2Variability.fixed
-            self.register_variable(
-                kind(
-                    var.name,
-                    causality=Fmi2Causality[var.causality],
-                    description=var.description or None,
-                    getter=lambda n=var.name: self.v[n],
-                    setter=lambda x, n=var.name: self.v.__setitem__(n, x),
-                    **extra,
-                )
-            )
-        # value reference -> name of the Real variables, for the batched accessors below (pythonfmu
-        # numbers the variables in order)
-        self._real_names = {i: var.name for i, var in enumerate(self.VARIABLES) if type(var.start) is float}
+        # value reference -> variable row, per type (pythonfmu numbers the variables in order)
+        self._rows = dict(enumerate(self.VARIABLES))
+        self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind}
+                       for kind in _CLASSES}
+        # what may still be set once initialised: inputs, not parameters
+        self._inputs = {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality == "input"}
+                        for kind, names in self._names.items()}
+        for row in self.VARIABLES:
+            self.v[row.name] = row.start
+            extra = {"variability": Fmi2Variability.fixed} if row.causality == "parameter" else {}
+            self.register_variable(_CLASSES[row.kind](
+                row.name, causality=Fmi2Causality[row.causality], description=row.description or None,
+                getter=lambda n=row.name: self.v[n], setter=lambda x, n=row.name: self.v.__setitem__(n, x),
+                **extra))
 
-    # fmi2GetReal / fmi2SetReal in one comprehension: pythonfmu's generic versions check each
-    # variable's class and go through a getter per value, which is most of an FMI call's cost.
-    def get_real(self, vrs):
-        v, names = self.v, self._real_names
-        try:
-            return [v[names[r]] for r in vrs]
-        except KeyError:
-            return super().get_real(vrs)  # raises pythonfmu's TypeError for a non-Real reference
-
-    def set_real(self, vrs, values):
-        try:
-            names = [self._real_names[r] for r in vrs]
-        except KeyError:
-            return super().set_real(vrs, values)
-        self.v.update(zip(names, values))
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.start_time = start_time
-
+    # -- what a model implements ---------------------------------------------------------------------
     def initialize(self) -> None:
         """Check the parameters and build the model (called on exitInitializationMode)."""
 
     def step(self, t: float, h: float) -> None:
         raise NotImplementedError
 
-    def exit_initialization_mode(self):
-        try:
-            self.initialize()
-        except FAILURES as err:
-            self._fail(f"{self.modelName} '{self.instance_name}'", err)
-
-    def do_step(self, current_time, step_size):
-        if self.failure is None:
-            try:
-                self.step(current_time, step_size)
-            except FAILURES as err:
-                self._fail(f"{self.modelName} '{self.instance_name}' at t = {current_time:.4f} s", err)
-        else:
-            self.log(f"refusing to step: {self.failure}", Fmi2Status.error)
-        return self.failure is None
-
-    def _fail(self, where: str, err: Exception) -> None:
-        self.failure = f"{where}: {err}"
-        self.log(self.failure, Fmi2Status.error)
-
-    # FMU state: the variable values, the failure flag and the model objects, pickled. pythonfmu's
-    # default copies only the variables, which would lose the integrator, observer and RNG states.
-    def _get_fmu_state(self):
-        return pickle.dumps({a: getattr(self, a, None) for a in ("v", "failure") + self.STATE})
-
-    def _set_fmu_state(self, state):
-        for name, value in pickle.loads(state).items():
-            setattr(self, name, value)
-
-    @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return state
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes):
-        return bytes(state)
-
+    # -- helpers for models ----------------------------------------------------------------------------
     def get(self, names) -> list:
         return [self.v[n] for n in names]
 
     def put(self, names, values) -> None:
         self.v.update(zip(names, map(float, values)))
 
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug=None):
+        # pythonfmu hands the text to the FMI logger as a printf format: a literal % must be doubled
+        super().log(msg.replace("%", "%%"), status, category)
+
+    # -- the FMI entry points pythonfmu calls ----------------------------------------------------------
+    def _refuse(self, call: str, err: BaseException) -> None:
+        """Log why a call failed, with status error; the instance stays freeable."""
+        text = str(err) if isinstance(err, (CallRefused, ValueError, ArithmeticError)) else \
+            f"{type(err).__name__}: {err}"
+        self.log(f"{self.modelName} '{self.instance_name}': {call}: {text}", Fmi2Status.error)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            if self.phase != "instantiated":
+                raise CallRefused(f"setupExperiment is allowed only before enterInitializationMode "
+                                  f"(the instance is in {self.phase})")
+            if not math.isfinite(start_time):
+                raise CallRefused(f"start time {start_time!r} is not finite")
+            self.start_time = float(start_time)
+        except Exception as err:
+            self._refuse("setupExperiment", err)
+
+    def enter_initialization_mode(self):
+        try:
+            if self.phase != "instantiated":
+                raise CallRefused(f"enterInitializationMode called twice (the instance is in {self.phase})")
+            self.phase = "initialization"
+        except Exception as err:
+            self._refuse("enterInitializationMode", err)
+
+    def exit_initialization_mode(self):
+        try:
+            if self.phase != "initialization":
+                raise CallRefused(f"exitInitializationMode without enterInitializationMode (the instance is "
+                                  f"in {self.phase})")
+            self.phase = "stepping"
+            self.initialize()
+        except Exception as err:
+            self.failure = f"exitInitializationMode: {err}"
+            self._refuse("exitInitializationMode", err)
+
+    def do_step(self, current_time, step_size):
+        try:
+            if self.phase != "stepping":
+                raise CallRefused(f"doStep is allowed only after exitInitializationMode (the instance is in "
+                                  f"{self.phase})")
+            if self.failure is not None:
+                raise CallRefused(f"refusing to step after an earlier failure: {self.failure}")
+            if not (step_size > 0.0 and math.isfinite(step_size) and math.isfinite(current_time)):
+                raise CallRefused(f"doStep from t = {current_time!r} s by {step_size!r} s: the step must be "
+                                  "a finite number > 0")
+            self.step(current_time, step_size)
+            return True
+        except CallRefused as err:
+            self._refuse("doStep", err)
+        except Exception as err:
+            self.failure = f"doStep at t = {current_time:.4f} s: {err}"
+            self._refuse(f"doStep at t = {current_time:.4f} s", err)
+        return False
+
+    def terminate(self):
+        self.phase = "terminated"
+
+    def _lookup(self, table: dict, kind: str, vrs) -> list[str]:
+        """Names of ``vrs`` in ``table`` (value reference -> name), or CallRefused saying why not."""
+        try:
+            return [table[vr] for vr in vrs]
+        except (KeyError, TypeError):
+            bad = next(vr for vr in vrs if vr not in table)
+            row = self._rows.get(bad)
+            if row is None:
+                raise CallRefused(f"value reference {bad!r} is not a variable of {self.modelName}") from None
+            if row.kind != kind:
+                raise CallRefused(f"value reference {bad} ('{row.name}') is {row.kind}, not {kind}") from None
+            raise CallRefused(f"parameter '{row.name}' can only be set before exitInitializationMode "
+                              f"(the instance is in {self.phase})") from None
+
+    def _get(self, call: str, kind: str, vrs, cast, missing) -> list:
+        # pythonfmu reads back exactly len(vrs) items: on failure they are `missing`
+        try:
+            v = self.v
+            return [cast(v[n]) for n in self._lookup(self._names[kind], kind, vrs)]
+        except Exception as err:
+            self._refuse(call, err)
+            return [missing] * len(vrs)
+
+    def _set(self, call: str, kind: str, vrs, values) -> None:
+        # values arrive from pythonfmu's binary already typed (C doubles, ints, booleans)
+        try:
+            table = self._inputs[kind] if self.phase in ("stepping", "terminated") else self._names[kind]
+            self.v.update(zip(self._lookup(table, kind, vrs), values))
+        except Exception as err:
+            self._refuse(call, err)
+
+    def get_real(self, vrs):
+        return self._get("getReal", "Real", vrs, float, math.nan)
+
+    def get_integer(self, vrs):
+        return self._get("getInteger", "Integer", vrs, int, 0)
+
+    def get_boolean(self, vrs):
+        return self._get("getBoolean", "Boolean", vrs, bool, False)
+
+    def get_string(self, vrs):
+        self._refuse("getString", CallRefused(f"{self.modelName} has no String variables"))
+        return [""] * len(vrs)
+
+    def set_real(self, vrs, values):
+        self._set("setReal", "Real", vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set("setInteger", "Integer", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set("setBoolean", "Boolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._refuse("setString", CallRefused(f"{self.modelName} has no String variables"))
+
+    # FMU state: the variable values, the phase and failure and the model objects, pickled. pythonfmu's
+    # default copies only the variables, which would lose the integrator, observer and RNG states.
+    def _get_fmu_state(self):
+        try:
+            return pickle.dumps({a: getattr(self, a, None) for a in ("v", "failure", "phase") + self.STATE})
+        except Exception as err:
+            self._refuse("getFMUstate", err)
+            return b""
+
+    def _set_fmu_state(self, state):
+        try:
+            if not isinstance(state, bytes) or not state:
+                raise CallRefused("not a state of this FMU")
+            restored = pickle.loads(state)
+            if not isinstance(restored, dict) or set(restored) != {"v", "failure", "phase", *self.STATE}:
+                raise CallRefused("not a state of this FMU")
+            for name, value in restored.items():
+                setattr(self, name, value)
+        except Exception as err:
+            self._refuse("setFMUstate", err)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return state if isinstance(state, bytes) else b""
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes):
+        return bytes(state) if isinstance(state, (bytes, bytearray)) else b""
+
+    # -- the model description -------------------------------------------------------------------------
     def to_xml(self, model_options=None) -> Element:
         root = super().to_xml(model_options or {})
         rows = {var.name: var for var in self.VARIABLES}

@@ -1,19 +1,24 @@
-"""The simulated vehicle: state, fixed-step RK4 integration, scenario physics and sensors."""
+"""The simulated vehicle: state, fixed-step RK4 integration, scenario physics and sensors.
+
+Standard library only: this is the code the plant FMU runs.
+"""
 
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from .dynamics import mass_matrix
-from .kinematics import THETA_MAX, J, SingularAttitudeError, rotation_rows
+from .inertia import inverse, mass_matrix_rows
+from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 
 DOF_FORCES = ("X", "Y", "Z", "K", "M", "N")
 ETA = ("x", "y", "z", "phi", "theta", "psi")
 NU = ("u", "v", "w", "p", "q", "r")
+# A communication step is split into at most this many RK4 sub-steps (about 0.2 s of computing): a
+# longer step or a smaller h is refused rather than left to run unbounded.
+MAX_SUBSTEPS = 10_000
 _TAU = [f"tau.{d}" for d in DOF_FORCES]
 _W = [f"w.{d}" for d in DOF_FORCES]
 
@@ -128,11 +133,11 @@ if z + R20 * rx + R21 * ry + R22 * rz + reach < floor:
 """
 
 
-def sparse_products(A: np.ndarray, names) -> list[str]:
+def sparse_products(A, names) -> list[str]:
     """The rows of A @ [names] as expressions with A's zero entries left out and its values inlined:
     a vehicle with planes of symmetry has about a third of its mass matrix's 36 entries nonzero."""
     rows = []
-    for row in np.asarray(A, float):
+    for row in A:
         rows.append(" + ".join(f"{float(c)!r} * {n}" for c, n in zip(row, names) if c != 0.0) or "0.0")
     return rows
 
@@ -176,10 +181,10 @@ def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: 
     length h with the force held and returns the new state; its four evaluations per step are _RHS
     inlined over local scalars, which removes the calls and lists that cost as much as the physics.
     """
-    M = mass_matrix(vehicle)
+    M = mass_matrix_rows(vehicle)
     products = dict(zip(("a0", "a1", "a2", "b0", "b1", "b2"), sparse_products(M, NU)))
     F = [f"F{i}" for i in range(6)]
-    products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(np.linalg.inv(M), F)))
+    products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(inverse(M), F)))
     rhs = _RHS.format(payload=_PAYLOAD if tension else "", **products)
     numbers = {
         "WB": vehicle.W - B, "tension": tension, "reach": payload.L, "floor": payload.floor_z,
@@ -189,7 +194,7 @@ def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: 
     for i, (lin, quad, s) in enumerate(zip(LINEAR_DAMPING, QUADRATIC_DAMPING, scale)):
         numbers[f"lin{i}"] = -getattr(vehicle, lin) * s
         numbers[f"quad{i}"] = -getattr(vehicle, quad) * s
-    # Python floats: one numpy scalar here would make every state variable one, at numpy's speed
+    # Python floats: one numpy scalar (a caller's parameter) would make every state variable one
     constants = {name: float(x) for name, x in numbers.items()}
     constants.update(cos=math.cos, sin=math.sin, THETA_MAX=THETA_MAX, SingularAttitudeError=SingularAttitudeError)
 
@@ -228,18 +233,19 @@ class Auv:
         self.h = h
         self.x = [float(a) for a in (*eta0, *nu0)]
         _check_finite(dict(zip([f"eta0.{n}" for n in ETA] + [f"nu0.{n}" for n in NU], self.x)))
-        J(np.array(self.x[:6]))  # rejects an initial pitch at the singularity
+        if not abs(self.x[4]) < THETA_MAX:  # an initial pitch at the singularity
+            raise SingularAttitudeError(self.x[4])
         self.B_total = vehicle.B + self.physics.floater_B
         self.limits = self.physics.tau_max
         self.rope_tension_wet = self.physics.payload.wet_weight(vehicle.g)
         self._compile()
-        self.rng = np.random.default_rng(self.sensors.seed)
-        self.sigma = np.asarray(self.sensors.sigma)
+        self.rng = random.Random(self.sensors.seed)
+        self.sigma = [float(s) for s in self.sensors.sigma]
         self.tau_applied = [0.0] * 6
 
     def _compile(self) -> None:
         self.derivatives, self.advance = compile_model(
-            self.vehicle, self.B_total, 1.0 + np.asarray(self.physics.extra_damping), self.physics.payload,
+            self.vehicle, self.B_total, [1.0 + x for x in self.physics.extra_damping], self.physics.payload,
             self.rope_tension_wet)
 
     # pickling (FMU state): the compiled model is rebuilt from the parameters, not stored
@@ -269,7 +275,11 @@ class Auv:
                 _check_finite(dict(zip(names, values)))
         self.tau_applied = [min(max(float(t), -m), m) for t, m in zip(tau, self.limits)]
         force = [t + float(d) for t, d in zip(self.tau_applied, w)]
-        n = max(1, math.ceil(dt / self.h - 1e-9))
+        ratio = dt / self.h
+        if not ratio <= MAX_SUBSTEPS:
+            raise ValueError(f"a step of {dt!r} s would need {ratio:.3g} RK4 sub-steps of h = {self.h!r} s; "
+                             f"at most {MAX_SUBSTEPS} are taken per step (raise h or shorten the step)")
+        n = max(1, math.ceil(ratio - 1e-9))
         h = dt / n
         x = self.advance(self.x, force, n, h)
         if not all(math.isfinite(a) for a in x):
@@ -279,10 +289,11 @@ class Auv:
         self.x = x
 
     def measure(self) -> list[float]:
-        """Measured [eta, nu]: true state plus seeded sensor noise (one draw per call)."""
+        """Measured [eta, nu]: true state plus seeded Gaussian sensor noise (twelve draws per call)."""
         if not self.sensors.enabled:
             return list(self.x)
-        return (np.array(self.x) + self.rng.standard_normal(12) * self.sigma).tolist()
+        gauss = self.rng.gauss
+        return [x + s * gauss(0.0, 1.0) for x, s in zip(self.x, self.sigma)]
 
 
 def _check_all(checks) -> None:

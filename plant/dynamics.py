@@ -1,24 +1,62 @@
-"""Fossen 6-DOF rigid-body and hydrodynamic model (paper eq. 1 and Appendix A).
+"""Fossen 6-DOF rigid-body and hydrodynamic model as matrices (paper eq. 1, 2 and Appendix A), numpy.
 
-M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau   (body frame, SNAME signs).
+M nu_dot + C(nu) nu + D(nu) nu + g(eta) = tau   (body frame, SNAME signs), eta_dot = J(eta) nu.
+This is the readable reference form: the plant FMU runs the scalar code of ``plant/auv.py`` and
+``plant/inertia.py``, which the tests hold to these matrices. Not bundled into any FMU.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import Rzyx, Smtrx
+from .kinematics import rate_rows, rotation_rows
 from .parameters import ADDED_MASS, LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
+
+
+def Smtrx(a) -> np.ndarray:
+    """Skew-symmetric matrix S(a) with S(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def Rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """J1 (eq. 49) as a matrix."""
+    return np.array(rotation_rows(phi, theta, psi))
+
+
+def Tzyx(phi: float, theta: float) -> np.ndarray:
+    """J2 (eq. 49) as a matrix."""
+    return np.array(rate_rows(phi, theta))
+
+
+def J(eta) -> np.ndarray:
+    """6x6 transformation eta_dot = J(eta) nu (eq. 2, 49)."""
+    out = np.zeros((6, 6))
+    out[:3, :3] = Rzyx(eta[3], eta[4], eta[5])
+    out[3:, 3:] = Tzyx(eta[3], eta[4])
+    return out
+
+
+def r_G(v: Vehicle) -> np.ndarray:
+    return np.array([v.xG, v.yG, v.zG])
+
+
+def r_B(v: Vehicle) -> np.ndarray:
+    return np.array([v.xB, v.yB, v.zB])
+
+
+def inertia_tensor(v: Vehicle) -> np.ndarray:
+    """Inertia tensor about the body origin's axes, as it enters M_RB (eq. 41)."""
+    return np.array([[v.Ix, -v.Ixy, -v.Ixz], [-v.Ixy, v.Iy, -v.Iyz], [-v.Ixz, -v.Iyz, v.Iz]])
 
 
 def mass_rigid_body(v: Vehicle) -> np.ndarray:
     """M_RB with CG offset and products of inertia (eq. 41)."""
-    S = Smtrx(v.m * v.r_G)
+    S = Smtrx(v.m * r_G(v))
     M = np.zeros((6, 6))
     M[:3, :3] = v.m * np.eye(3)
     M[:3, 3:] = -S
     M[3:, :3] = S
-    M[3:, 3:] = v.inertia
+    M[3:, 3:] = inertia_tensor(v)
     return M
 
 
@@ -67,8 +105,8 @@ def restoring(v: Vehicle, eta: np.ndarray, B: float | None = None) -> np.ndarray
     phi, theta = eta[3], eta[4]
     sphi, cphi = np.sin(phi), np.cos(phi)
     sth, cth = np.sin(theta), np.cos(theta)
-    xG, yG, zG = v.r_G
-    xB, yB, zB = v.r_B
+    xG, yG, zG = r_G(v)
+    xB, yB, zB = r_B(v)
     return np.array(
         [
             (W - B) * sth,
@@ -85,7 +123,7 @@ def potential_energy(v: Vehicle, eta: np.ndarray, B: float | None = None) -> flo
     """Gravity + buoyancy potential in NED (z down), whose body-frame gradient is g(eta)."""
     B = v.B if B is None else B
     R3 = Rzyx(eta[3], eta[4], eta[5])[2]
-    return float(-v.W * (eta[2] + R3 @ v.r_G) + B * (eta[2] + R3 @ v.r_B))
+    return float(-v.W * (eta[2] + R3 @ r_G(v)) + B * (eta[2] + R3 @ r_B(v)))
 
 
 def kinetic_energy(v: Vehicle, nu: np.ndarray) -> float:

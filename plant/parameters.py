@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-import numpy as np
+from .inertia import cholesky_failure, mass_matrix_rows
 
 VEHICLE_DIR = Path(__file__).parent / "vehicles"
 
@@ -99,25 +99,6 @@ class Vehicle:
     def W(self) -> float:
         return self.m * self.g
 
-    @property
-    def r_G(self) -> np.ndarray:
-        return np.array([self.xG, self.yG, self.zG])
-
-    @property
-    def r_B(self) -> np.ndarray:
-        return np.array([self.xB, self.yB, self.zB])
-
-    @property
-    def inertia(self) -> np.ndarray:
-        """Inertia tensor about the body origin's axes, as it enters M_RB (eq. 41)."""
-        return np.array(
-            [
-                [self.Ix, -self.Ixy, -self.Ixz],
-                [-self.Ixy, self.Iy, -self.Iyz],
-                [-self.Ixz, -self.Iyz, self.Iz],
-            ]
-        )
-
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
 
@@ -142,13 +123,11 @@ class Vehicle:
                     f"parameter {name} = {value!r} must be <= 0 (SNAME sign: a positive value "
                     "would add energy or remove inertia)"
                 )
-        from .dynamics import mass_matrix  # local: dynamics imports this module
-
-        eig = np.linalg.eigvalsh(mass_matrix(self))
-        if eig.min() <= 0.0:
+        failure = cholesky_failure(mass_matrix_rows(self))
+        if failure is not None:
             raise ValueError(
-                f"the mass matrix M = M_RB + M_A is not positive definite (smallest eigenvalue "
-                f"{eig.min():.6g}); check m, Ix..Iyz, xG..zG (inertia about the origin must exceed "
+                f"the mass matrix M = M_RB + M_A is not positive definite (Cholesky pivot {failure[1]:.6g} "
+                f"in row {failure[0] + 1}); check m, Ix..Iyz, xG..zG (inertia about the origin must exceed "
                 "the CG offset terms)"
             )
         return self

@@ -216,7 +216,8 @@ def test_yaw_error_is_wrapped_and_the_heading_unwrapped(fmus):
 def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
     """The controller works in plain floats; with every DOF controlled and the coupling terms alive it
     must equal eq. (28) written with the nominal model's matrices C_eta, D_eta, g_eta and J(eta)."""
-    from plant.kinematics import J
+    from controller.nominal_matrices import evaluate
+    from plant.dynamics import J
 
     eta[5] += 2.0 * math.pi * psi_turns
     nu, eta_d, eta_d_dot, eta_d_ddot = (rest[i:i + 6] for i in range(0, 24, 6))
@@ -224,7 +225,7 @@ def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
     out = c.update(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
     Jk = J(np.array(eta))
     eta_dot = Jk @ np.array(nu)
-    C, D, g = NominalModel().evaluate(np.array(eta), eta_dot)
+    C, D, g = evaluate(NominalModel(), eta, eta_dot)
     e = np.array(eta) - eta_d
     e[3:] = (e[3:] + math.pi) % (2.0 * math.pi) - math.pi
     M = np.diag([28.0, 28.0, 28.0, 0.35, 0.69, 0.65])
@@ -239,7 +240,8 @@ def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
 def test_saturated_force_is_carried_back_to_the_earth_frame_exactly(eta, tau):
     """While saturated, anti-windup and the observer use the earth-frame force that was applied: J^-T tau."""
     from controller.laws import _earth_from_body
-    from plant.kinematics import J, rotation_rows
+    from plant.dynamics import J
+    from plant.kinematics import rotation_rows
 
     tau_eta = _earth_from_body(rotation_rows(*eta[3:]), eta[3], eta[4], tau)
     np.testing.assert_allclose(J(np.array(eta)).T @ tau_eta, tau, rtol=1e-12, atol=1e-11)

@@ -17,7 +17,6 @@ from cosim.libcosim import run_with_libcosim
 from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario, write_system
 from cosim.ssp import Component, Connection, System, read_ssd
-from fmus.build import compile_loader
 
 
 @pytest.fixture(scope="module")
@@ -92,19 +91,18 @@ def test_a_c_host_runs_each_fmu_with_no_environment_set(fmus, tmp_path, name):
     assert float(res.stdout) == expected  # the same code, the same doubles
 
 
-def test_a_host_without_the_python_library_gets_an_fmi_message_not_a_crash(fmus, tmp_path):
+def test_a_python_library_that_cannot_be_loaded_gets_an_fmi_message_not_a_crash(fmus, tmp_path):
     exe = _compile_host(tmp_path)
     fmu = fmus["AuvPlant"]
     folder = tmp_path / "broken"
     extract(str(fmu), str(folder))
-    compile_loader(folder / "binaries" / "linux64" / "AuvPlant.so", "AuvPlant.pythonfmu.so",
-                   "/nonexistent/libpython9.9.so.1.0", "libpython9.9.so.1.0")
     md = read_model_description(str(fmu))
+    env = {"PATH": "/usr/bin:/bin", "AUV_COSIM_LIBPYTHON": "/nonexistent/libpython9.9.so"}
     res = subprocess.run([str(exe), str(folder), "AuvPlant", md.guid, "1", "0.05", "0"], capture_output=True,
-                         text=True, env={"PATH": "/usr/bin:/bin"})
+                         text=True, env=env)
     print(res.stderr.strip())
     assert res.returncode == 4, res.stderr  # fmi2Instantiate returned NULL, nothing crashed
-    assert "needs the Python shared library" in res.stderr and "libpython9.9" in res.stderr
+    assert "AUV_COSIM_LIBPYTHON=/nonexistent/libpython9.9.so cannot be loaded" in res.stderr
 
 
 # -- what strict importers look at -----------------------------------------------------------------

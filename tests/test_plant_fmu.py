@@ -11,8 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cosim.fmu import FmuError, FmuInstance
-from plant.dynamics import kinetic_energy, potential_energy
-from plant.kinematics import J, Rzyx, Tzyx
+from plant.dynamics import J, Rzyx, Tzyx, kinetic_energy, potential_energy
 from plant.parameters import VEHICLE_PARAMETERS, Vehicle
 
 from .conftest import simulate
