@@ -203,17 +203,20 @@ def check_parameters(campaign: Campaign, fmu_dir: Path) -> None:
 
 
 # -- one task: a co-simulation in a worker process --------------------------------------------------
-def run_one(scenario_file: str, stop_time: float, law: str, sample: int, values: dict, metrics: list,
-            fmu_dir: str) -> dict:
-    """Run one sample with one law; never raises: a failure is a row with its error."""
+def run_one(scenario_text: str, stop_time: float, law: str, sample: int, values: dict, metrics: list,
+            fmus: dict[str, bytes]) -> dict:
+    """Run one sample with one law; never raises: a failure is a row with its error. The scenario and
+    the FMUs arrive as data, so a worker needs no file system shared with the client."""
+    from .fmu import materialize
     from .master import CosimError, run_system
     from .metrics import integral_abs_input, rmse
-    from .scenario import build_system
+    from .scenario import build_system, parse_scenario
 
     start = time.perf_counter()
     row = {"sample": sample, "law": law, "status": "ok", "error": "", **values}
     try:
-        scenario = load_scenario(scenario_file)
+        fmu_dir = materialize(fmus)
+        scenario = parse_scenario(scenario_text, "campaign scenario")
         scenario.stop_time = stop_time
         overrides: dict[str, dict] = {}
         for target, value in values.items():
@@ -283,11 +286,11 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
             raise CampaignError(f"{out} holds a campaign with other draws (seed or parameters changed); "
                                 "choose another --out")
     spec_path.write_text(json.dumps(spec, indent=1) + "\n")
-    # the scenario as it will run, in the output folder: workers elsewhere read this file
-    scenario_file = out / "scenario.toml"
+    # the scenario as it will run, kept with the results (the workers get it as text)
     from .scenario import dump_scenario
 
-    scenario_file.write_text(dump_scenario(campaign.scenario))
+    scenario_text = dump_scenario(campaign.scenario)
+    (out / "scenario.toml").write_text(scenario_text)
     results = out / "results.csv"
     columns = campaign.columns()
     done = {(int(r["sample"]), r["law"]) for r in _read_rows(results, columns)}
@@ -309,14 +312,15 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
             f.flush()
             bar.tick(row)
 
-        args = [(str(scenario_file.resolve()), float(campaign.scenario.stop_time), law, i, draws[i], campaign.metrics,
-                 str(Path(fmu_dir).resolve())) for i, law in todo]
+        fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+        args = [(scenario_text, float(campaign.scenario.stop_time), law, i, draws[i], campaign.metrics)
+                for i, law in todo]
         try:
             if serial:
                 for a in args:
-                    record(run_one(*a))
+                    record(run_one(*a, fmus))
             else:
-                _run_on_dask(args, record, workers, scheduler)
+                _run_on_dask(args, fmus, record, workers, scheduler)
         except KeyboardInterrupt:
             print(f"\n[campaign] interrupted: {bar.done} new runs are in {results}; rerun the same command to go on",
                   file=sys.stderr)
@@ -326,7 +330,7 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
     return results
 
 
-def _run_on_dask(args, record, workers, scheduler) -> None:
+def _run_on_dask(args, fmus, record, workers, scheduler) -> None:
     import dask
     from distributed import Client, LocalCluster, as_completed
 
@@ -342,12 +346,13 @@ def _run_on_dask(args, record, workers, scheduler) -> None:
                                    dashboard_address=None, silence_logs=40)
             client = Client(cluster)
         try:
-            futures = {client.submit(run_one, *a, pure=False): a for a in args}
+            [shared] = client.scatter([fmus], broadcast=True)  # sent to every worker once
+            futures = {client.submit(run_one, *a, shared, pure=False): a for a in args}
             for future in as_completed(futures):
                 try:
                     row = future.result()
                 except Exception as err:  # the worker died (a crashed FMU) or the task could not run
-                    _, _, law, sample, values, _, _ = futures[future]
+                    _, _, law, sample, values, _ = futures[future]
                     row = {"sample": sample, "law": law, "status": "failed", "wall_s": "",
                            "error": f"{type(err).__name__}: {err}", **values}
                 record(row)

@@ -7,7 +7,10 @@ the simulation time and the messages the FMU logged.
 from __future__ import annotations
 
 import atexit
+import hashlib
+import os
 import shutil
+import tempfile
 from ctypes import byref
 from pathlib import Path
 
@@ -29,9 +32,8 @@ from fmpy.logging import addLoggerProxy
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
-# One extraction per FMU file and process. pythonfmu's binary stays loaded after dlclose (its
-# interpreter thread pins it), so deleting or re-extracting its folder under a live process
-# crashes the next instantiation; all instances of a file share one folder, removed at exit.
+# One extraction per FMU file and process, shared by its instances and removed at exit: a campaign
+# worker instantiates the same four FMUs hundreds of times.
 _EXTRACTED: dict[tuple, str] = {}
 
 
@@ -47,6 +49,22 @@ def _unzip(path: Path) -> str:
 def _remove_extracted() -> None:
     for folder in _EXTRACTED.values():
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def materialize(fmus: dict[str, bytes]) -> Path:
+    """A folder holding the FMU files given as data (name -> bytes), written once per content.
+
+    Campaign workers get the FMUs this way rather than as paths into the client's disk."""
+    digest = hashlib.sha256(b"".join(n.encode() + b"\0" + data for n, data in sorted(fmus.items()))).hexdigest()
+    folder = Path(tempfile.gettempdir()) / "auv-cosim-fmus" / digest[:16]
+    for name, data in fmus.items():
+        path = folder / name
+        if not path.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            staged = path.with_name(f".{name}.{os.getpid()}")
+            staged.write_bytes(data)
+            staged.replace(path)  # atomic: another worker process may write the same file
+    return folder
 
 
 class FmuError(RuntimeError):
@@ -285,7 +303,8 @@ def _coerce(var, value, instance: str):
 
 
 def _clean(message: str) -> str:
-    """Strip pythonfmu's wrapper from a Python exception message: keep the exception's own text."""
+    """Strip pythonfmu's wrapper from a Python exception message (an FMU not of this project that lets
+    one cross FMI): keep the exception's own text."""
     text = message.strip()
     if "Fatal py exception encountered" in text:
         text = text.splitlines()[-1]

@@ -2,18 +2,13 @@
 FMI master, and log the same columns as :func:`cosim.master.run_system` for comparison.
 
 libcosim's fixed-step algorithm steps every component, then transfers each output to the inputs
-connected to it: the Jacobi scheme, which is why our default matches it.
-
-libcosim runs in a child process: it extracts FMUs to a folder it deletes when done, and a
-pythonfmu binary cannot be loaded again in a process after that (see cosim/fmu.py).
+connected to it: the Jacobi scheme, which is why our default matches it. It runs in this process,
+as often as asked: the FMUs own their code, so loading them again after libcosim deleted its
+extracted copies is safe.
 """
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -24,19 +19,7 @@ NANO = 1_000_000_000
 
 def run_with_libcosim(ssd: str | Path, stop_time: float, timings: dict | None = None) -> np.ndarray:
     """Outputs of every component at t_1 .. t_N (libcosim logs after each step), as a structured array.
-    ``timings``, if given, receives libcosim's ``load`` and ``loop`` seconds, measured in the child."""
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "libcosim.npy"
-        proc = subprocess.run([sys.executable, "-m", "cosim.libcosim", str(ssd), repr(stop_time), str(out)],
-                              capture_output=True, text=True)
-        if proc.returncode != 0 or not out.exists():
-            raise RuntimeError(f"libcosim failed on {ssd} (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
-        if timings is not None:
-            timings.update(json.loads(out.with_suffix(".json").read_text()))
-        return np.load(out)
-
-
-def _run_here(ssd: str | Path, stop_time: float, timings: dict) -> np.ndarray:
+    ``timings``, if given, receives libcosim's ``load`` and ``loop`` seconds."""
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -44,6 +27,7 @@ def _run_here(ssd: str | Path, stop_time: float, timings: dict) -> np.ndarray:
 
     from .ssp import read_ssd
 
+    timings = {} if timings is None else timings
     log_output_level(CosimLogLevel.ERROR)
     start = time.perf_counter()
     system = read_ssd(ssd)
@@ -76,8 +60,3 @@ def _run_here(ssd: str | Path, stop_time: float, timings: dict) -> np.ndarray:
         data["time"] = np.asarray(times, float) / NANO
     return data
 
-
-if __name__ == "__main__":
-    measured: dict = {}
-    np.save(sys.argv[3], _run_here(sys.argv[1], float(sys.argv[2]), measured))
-    Path(sys.argv[3]).with_suffix(".json").write_text(json.dumps(measured))

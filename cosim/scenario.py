@@ -84,10 +84,11 @@ class Scenario:
         return self
 
 
-def read_toml(path: Path, fields: set, required: tuple, error: type[ValueError]) -> dict:
-    """A TOML file's tables, with its fields checked against ``fields`` and ``required``."""
+def read_toml(path: Path, fields: set, required: tuple, error: type[ValueError], text: str | None = None) -> dict:
+    """A TOML file's tables (or ``text``, named ``path`` in messages), its fields checked against
+    ``fields`` and ``required``."""
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text() if text is None else text)
     except tomllib.TOMLDecodeError as err:
         raise error(f"{path}: not valid TOML ({err})") from None
     unknown = set(data) - fields
@@ -107,7 +108,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ScenarioError(f"no scenario {str(name_or_path)!r}: not a file, nor one of {known}")
-    data = read_toml(path, KEYS, ("name",), ScenarioError)
+    return parse_scenario(path.read_text(), path)
+
+
+def parse_scenario(text: str, path: str | Path = "<text>") -> Scenario:
+    """A scenario from TOML text; ``path`` names it in messages and anchors relative vehicle files."""
+    path = Path(path)
+    data = read_toml(path, KEYS, ("name",), ScenarioError, text)
     params = data.get("parameters", {})
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise ScenarioError(f"{path}: 'parameters' must be tables [parameters.<component>]")

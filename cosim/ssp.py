@@ -24,6 +24,9 @@ NS = {
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
+# Every component's bindings belong to one parameter set of this name: ecos applies only the set it
+# is told to (ecospy's init(parameter_set="default")), libcosim and our reader apply them all.
+PARAMETER_SET = "default"
 for prefix, uri in NS.items():
     ET.register_namespace(prefix, uri)
 
@@ -117,7 +120,7 @@ def write_ssd(system: System, path: str | Path, variable_types: dict | None = No
             bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
             binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
             values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-            pset = ET.SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0", "name": comp.name})
+            pset = ET.SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET})
             params = ET.SubElement(pset, _q("ssv", "Parameters"))
             for name, value in comp.parameters.items():
                 kind, text = _typed_value(value)

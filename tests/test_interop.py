@@ -18,6 +18,8 @@ from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario, write_system
 from cosim.ssp import Component, Connection, System, read_ssd
 
+from .hosts import HOST_CASES, compile_host, expected_output, host_command
+
 
 @pytest.fixture(scope="module")
 def fmu_dir(fmus):
@@ -43,56 +45,21 @@ def test_libcosim_runs_our_ssd_and_agrees_with_our_jacobi_master_to_round_off(fm
 
 
 # -- a C host: dlopen + the FMI 2.0 calls, no Python in the process, no environment set ------------
-def _compile_host(tmp_path):
-    import fmpy
-
-    exe = tmp_path / "host"
-    headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", str(Path(__file__).parent / "c_host" / "host.c"), f"-I{headers}", "-ldl", "-o", str(exe)],
-                   check=True)
-    return exe
-
-
-def _vr(fmu, name):
-    return {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}[name]
-
-
-def _run_host(exe, fmu, tmp_path, steps, output, values=()):
-    folder = tmp_path / fmu.stem
-    if not folder.exists():
-        extract(str(fmu), str(folder))
-    md = read_model_description(str(fmu))
-    args = [str(exe), str(folder), md.coSimulation.modelIdentifier, md.guid, str(steps), "0.05",
-            str(_vr(fmu, output))] + [f"{_vr(fmu, n)}={v!r}" for n, v in values]
-    # a clean environment: no PYTHONHOME, PYTHONPATH or LD_PRELOAD, as a C tool would run
-    return subprocess.run(args, capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"}, cwd=tmp_path)
-
-
-HOST_CASES = {
-    "AuvPlant": (20, "eta.z", [("tau.Z", 5.0)]),
-    "StaController": (1, "tau.Z", [("eta_d.z", 0.05), ("eta.psi", 0.2)]),
-    "Trajectory": (200, "eta_d.z", []),
-    "Disturbance": (20, "w.Z", [("pulse1.t0", 0.5), ("pulse1.amplitude", 10.0)]),
-}
-
-
 @pytest.mark.parametrize("name", list(HOST_CASES))
-def test_a_c_host_runs_each_fmu_with_no_environment_set(fmus, tmp_path, name):
-    exe = _compile_host(tmp_path)
-    steps, output, values = HOST_CASES[name]
-    res = _run_host(exe, fmus[name], tmp_path, steps, output, values)
+def test_a_c_host_loads_runs_frees_and_unloads_each_fmu_ten_times(fmus, tmp_path, name):
+    exe = compile_host(tmp_path)
+    # a clean environment: no PYTHONHOME, PYTHONPATH or LD_PRELOAD, as a C tool would run
+    res = subprocess.run(host_command(exe, fmus[name], tmp_path / name, rounds=10), capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin"}, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    with FmuInstance(fmus[name], "py", dict(v for v in values if v[0].startswith("pulse"))) as f:
-        f.set([n for n, _ in values if not n.startswith("pulse")], [v for n, v in values if not n.startswith("pulse")])
-        for k in range(steps):
-            f.do_step(0.05, k * 0.05)  # as the C host counts time
-        expected = f.get([output])[0]
-    print(f"{name}: C host {output} = {float(res.stdout):.12g}, fmpy {expected:.12g}")
-    assert float(res.stdout) == expected  # the same code, the same doubles
+    rounds = [float(x) for x in res.stdout.split()]
+    expected = expected_output(fmus[name])
+    print(f"{name}: C host {rounds[0]:.12g} in each of {len(rounds)} rounds, fmpy {expected:.12g}")
+    assert rounds == [expected] * 10  # the same code, the same doubles, every round
 
 
 def test_a_python_library_that_cannot_be_loaded_gets_an_fmi_message_not_a_crash(fmus, tmp_path):
-    exe = _compile_host(tmp_path)
+    exe = compile_host(tmp_path)
     fmu = fmus["AuvPlant"]
     folder = tmp_path / "broken"
     extract(str(fmu), str(folder))

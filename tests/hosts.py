@@ -1,0 +1,135 @@
+"""Hosts we did not write, for the FMU tests: a C program, another Python, another machine."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import fmpy
+from fmpy import extract, read_model_description
+
+from cosim.fmu import FmuInstance
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# per FMU: steps of 50 ms, the output printed, the values set before initialisation
+HOST_CASES = {
+    "AuvPlant": (20, "eta.z", [("tau.Z", 5.0)]),
+    "StaController": (1, "tau.Z", [("eta_d.z", 0.05), ("eta.psi", 0.2)]),
+    "Trajectory": (200, "eta_d.z", []),
+    "Disturbance": (20, "w.Z", [("pulse1.t0", 0.5), ("pulse1.amplitude", 10.0)]),
+}
+
+
+def compile_host(folder: Path) -> Path:
+    exe = folder / "host"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run(["cc", str(ROOT / "tests" / "c_host" / "host.c"), f"-I{headers}", "-ldl", "-o", str(exe)],
+                   check=True)
+    return exe
+
+
+def _vr(fmu: Path, name: str) -> int:
+    return {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}[name]
+
+
+def host_command(exe: Path, fmu: Path, folder: Path, rounds: int = 1) -> list[str]:
+    """The C host's command line for one of HOST_CASES, on the FMU extracted into ``folder``."""
+    steps, output, values = HOST_CASES[fmu.stem]
+    if not folder.exists():
+        extract(str(fmu), str(folder))
+    md = read_model_description(str(fmu))
+    return [str(exe), "-r", str(rounds), str(folder), md.coSimulation.modelIdentifier, md.guid, str(steps), "0.05",
+            str(_vr(fmu, output))] + [f"{_vr(fmu, n)}={v!r}" for n, v in values]
+
+
+def expected_output(fmu: Path) -> float:
+    """What one of HOST_CASES gives through fmpy in this process."""
+    steps, output, values = HOST_CASES[fmu.stem]
+    parameters = dict(v for v in values if v[0].startswith("pulse"))
+    inputs = [v for v in values if not v[0].startswith("pulse")]
+    with FmuInstance(fmu, "py", parameters) as f:
+        if inputs:
+            f.set([n for n, _ in inputs], [v for _, v in inputs])
+        for k in range(steps):
+            f.do_step(0.05, k * 0.05)  # as the C host counts time
+        return float(f.get([output])[0])
+
+
+# -- a Python host that has nothing but fmpy ---------------------------------------------------------
+FMPY_SCRIPT = """\
+import json, sys
+from fmpy import simulate_fmu
+START = {"AuvPlant": {"tau.Z": 5.0, "tau.N": 0.3, "seed": 3}, "StaController": {"eta_d.z": 0.05, "eta.psi": 0.2},
+         "Trajectory": {}, "Disturbance": {"pulse1.t0": 0.5, "pulse1.amplitude": 10.0}}
+out = {}
+for path in sys.argv[1:]:
+    name = path.rsplit("/", 1)[-1][:-4]
+    r = simulate_fmu(path, stop_time=2.0, step_size=0.05, output_interval=0.05, start_values=START[name])
+    out[name] = {n: r[n].tolist() for n in r.dtype.names}
+mine = sorted(m for m in sys.modules if m.split(".")[0] in ("plant", "controller", "fmus", "pythonfmu"))
+print(json.dumps({"results": out, "generic_modules": mine, "python": sys.version.split()[0]}))
+"""
+
+
+def run_fmpy_script(python: str, fmus: list[Path], env: dict | None = None, wrap=None) -> dict:
+    """Run FMPY_SCRIPT with ``python`` on ``fmus`` (optionally through ``wrap``), and return its JSON."""
+    script = Path(tempfile.mkdtemp(prefix="fmpy_host_")) / "host.py"
+    script.write_text(FMPY_SCRIPT)
+    cmd = [python, "-I", str(script)] + [str(f) for f in fmus]
+    res = subprocess.run(wrap(cmd) if wrap else cmd, capture_output=True, text=True, env=env, cwd=script.parent)
+    assert res.returncode == 0, f"exit {res.returncode}: {res.stderr[-3000:]}"
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def other_python() -> tuple[str | None, str]:
+    """A CPython >= 3.10 of another minor version than this one, with fmpy installed into a venv of its
+    own (made once per machine under the temporary folder), or (None, why not)."""
+    mine = f"{sys.version_info.major}.{sys.version_info.minor}"
+    candidates = sorted(glob.glob(os.path.expanduser("~/.pyenv/versions/3.1[0-9]*/bin/python3.1[0-9]")) +
+                        glob.glob("/usr/bin/python3.1[0-9]") + glob.glob("/usr/local/bin/python3.1[0-9]"))
+    for python in candidates:
+        minor = Path(python).name.removeprefix("python")
+        if minor == mine:
+            continue
+        venv = Path(tempfile.gettempdir()) / "auv-cosim-test-hosts" / f"python{minor}-fmpy{fmpy.__version__}"
+        ready = venv / "ready"
+        if not ready.exists():
+            made = subprocess.run([python, "-m", "venv", "--clear", str(venv)], capture_output=True, text=True)
+            if made.returncode != 0:
+                continue
+            pip = subprocess.run([str(venv / "bin" / "pip"), "install", "--quiet", f"fmpy=={fmpy.__version__}"],
+                                 capture_output=True, text=True)
+            if pip.returncode != 0:
+                return None, f"installing fmpy {fmpy.__version__} for {python} failed: {pip.stderr[-500:]}"
+            ready.write_text(python)
+        return str(venv / "bin" / "python"), f"{python} ({minor})"
+    return None, f"no CPython 3.10+ other than {mine} found among {candidates or 'pyenv and /usr/bin'}"
+
+
+# -- another machine: the checkout, the build venv and the building interpreter hidden ----------------
+def hidden_paths() -> list[Path]:
+    paths = {ROOT, Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()}
+    # a folder inside another hidden one disappears with it
+    return sorted(p for p in paths if p.is_dir() and not any(q != p and q in p.parents for q in paths))
+
+
+def namespaces_available() -> tuple[bool, str]:
+    probe = subprocess.run(["unshare", "--mount", "sh", "-c", "mount -t tmpfs tmpfs /mnt"], capture_output=True,
+                           text=True)
+    return probe.returncode == 0, probe.stderr.strip()
+
+
+def on_another_machine(cmd: list[str], empty_env: bool = True) -> list[str]:
+    """``cmd`` in a private mount namespace where hidden_paths() are empty directories, with an empty
+    environment (``empty_env``) or PATH only."""
+    hide = "".join(f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(p))}; " for p in hidden_paths())
+    env = "env -i" if empty_env else "env -i PATH=/usr/bin:/bin"
+    return ["unshare", "--mount", "sh", "-c",
+            f"set -e; mount --make-rprivate /; {hide}exec {env} " + " ".join(map(shlex.quote, cmd))]
