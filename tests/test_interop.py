@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
+import os
+import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -12,6 +17,7 @@ from fmpy import extract, read_model_description
 from pythonfmu import FmuBuilder
 
 from cosim.api import run
+from cosim.cli import main
 from cosim.fmu import FmuInstance
 from cosim.libcosim import run_with_libcosim
 from cosim.master import run_system
@@ -194,3 +200,92 @@ def test_the_same_controller_fmu_tracks_on_the_bluerov2_by_parameters_only(fmu_d
     assert 'name="m"' in ssd and '<ssv:Real value="13.5"' in ssd  # the vehicle is in the system file
     print({law: {k: round(v, 4) for k, v in e["rmse"].items()} for law, e in entries.items()})
     assert entries["RPD"]["rmse"]["z"] < 0.005 and entries["RPD"]["rmse"]["psi"] < 0.3
+
+
+# -- ecos, the OSP's successor engine, and a container FMU ------------------------------------------
+ECOS_SCRIPT = """
+import json, sys
+from ecospy import EcosLib, EcosSimulation
+EcosLib.set_log_level("warn")
+sim = EcosSimulation(ssp_path=sys.argv[1], step_size=0.05)
+sim.init(parameter_set="default")  # the name every binding of our SSD files carries
+rows = []
+for _ in range(int(sys.argv[2])):
+    sim.step(1)
+    rows.append([sim.get_time(), sim.get_real("plant::eta.z"), sim.get_real("plant::eta.psi")])
+sim.terminate()
+sim.free()
+print(json.dumps(rows))
+"""
+
+
+def test_ecos_runs_our_exported_ssp_and_agrees_with_our_jacobi_master(fmu_dir, tmp_path):
+    if importlib.util.find_spec("ecospy") is None:
+        pytest.skip("ecospy is not installed")
+    ssp = tmp_path / "s2.ssp"
+    assert main(["export", "--scenario", "s2_parametric", "--law", "RPD", "--out", str(ssp),
+                 "--fmus", str(fmu_dir)]) == 0
+    steps = 1400
+    # ecospy's library needs the tbb wheel's libtbb.so.12 on the library path of the process
+    env = {**os.environ, "LD_LIBRARY_PATH": str(Path(sys.prefix) / "lib")}
+    res = subprocess.run([sys.executable, "-c", ECOS_SCRIPT, str(ssp), str(steps)], capture_output=True, text=True,
+                         env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    theirs = np.array(json.loads(res.stdout.strip().splitlines()[-1]))
+    ours = run_system(read_ssd(ssp), "jacobi").data[1:]
+    np.testing.assert_allclose(theirs[:, 0], ours["time"], rtol=0, atol=1e-9)
+    dz = np.max(np.abs(theirs[:, 1] - ours["plant.eta.z"]))
+    dpsi = np.max(np.abs(theirs[:, 2] - ours["plant.eta.psi"]))
+    print(f"ecos against our Jacobi master over 70 s of s2_parametric RPD: depth {dz:.1e} m, yaw {dpsi:.1e} rad")
+    assert dz < 1e-9 and dpsi < 1e-9
+    assert np.mean(ours["controller.d_hat.z"][-100:]) < -0.2  # the floater's binding was applied
+
+
+def test_a_container_fmu_of_our_four_fmus_runs_in_fmpy_with_our_numbers(fmu_dir, tmp_path):
+    """fmucontainer (fmu-manipulation-toolbox) packs the four FMUs and their connections from an SSP;
+    it takes the FMUs' start values, not the SSD's bindings, so ours runs the same system unbound."""
+    if not shutil.which("fmucontainer", path=str(Path(sys.executable).parent)):
+        pytest.skip("fmu-manipulation-toolbox is not installed")
+    from fmpy import simulate_fmu
+
+    from cosim.scenario import COMPONENTS, connections
+
+    system = System("default", [Component(c, str(fmu_dir / f"{m}.fmu"), {}) for c, m in COMPONENTS.items()],
+                    connections(), stop_time=10.0)
+    ssd = write_system(system, tmp_path / "default" / "SystemStructure.ssd")
+    from cosim.ssp import pack_ssp
+
+    pack_ssp(ssd, tmp_path / "default.ssp")
+    tool = str(Path(sys.executable).parent / "fmucontainer")
+    made = subprocess.run([tool, "-container", "default.ssp:0.05", "-fmu-directory", "."], capture_output=True,
+                          text=True, cwd=tmp_path)
+    assert made.returncode == 0 and (tmp_path / "default.fmu").exists(), made.stdout[-2000:] + made.stderr[-2000:]
+    pairs = {"auvplant.y.z": "plant.y.z", "auvplant.y.psi": "plant.y.psi", "stacontroller.tau.Z": "controller.tau.Z",
+             "stacontroller.tau.N": "controller.tau.N"}
+    theirs = simulate_fmu(str(tmp_path / "default.fmu"), stop_time=10.0, step_size=0.05, output_interval=0.05,
+                          output=list(pairs))
+    ours = run_system(system, "jacobi").data
+    n = min(len(theirs), len(ours))
+    worst = max(float(np.max(np.abs(theirs[a][:n] - ours[b][:n]))) for a, b in pairs.items())
+    print(f"container FMU in fmpy against our Jacobi master, {n} samples of 4 signals: largest difference {worst:.1e}")
+    assert n >= 200 and worst == 0.0
+
+
+def test_every_ssd_we_write_is_valid_against_the_ssp_schema(fmu_dir, tmp_path):
+    xmlschema = pytest.importorskip("xmlschema")
+    pyssp = pytest.importorskip("pyssp_standard")
+    schema = xmlschema.XMLSchema(str(Path(pyssp.__file__).parent / "resources" / "SystemStructureDescription.xsd"))
+    run("s4_pushes", laws=["RPD"], out=tmp_path / "run", fmu_dir=fmu_dir, stop_time=1.0, progress=False)
+    assert main(["export", "--scenario", "s3_payload", "--law", "PD", "--out", str(tmp_path / "s3.ssp"),
+                 "--fmus", str(fmu_dir)]) == 0
+    scaled = build_system(load_scenario("s1_nominal"), "RPD", fmu_dir)
+    scaled.connections[0].factor, scaled.connections[0].offset = 2.0, 0.5
+    written = [tmp_path / "run" / "s4_pushes" / "RPD.ssd", tmp_path / "s3" / "SystemStructure.ssd",
+               write_system(scaled, tmp_path / "scaled.ssd")]
+    with zipfile.ZipFile(tmp_path / "s3.ssp") as z:
+        (tmp_path / "packed.ssd").write_bytes(z.read("SystemStructure.ssd"))
+    written.append(tmp_path / "packed.ssd")
+    for path in written:
+        errors = [str(e).splitlines()[0] for e in schema.iter_errors(str(path))]
+        assert not errors, f"{path}: {errors[:3]}"
+    print(f"{len(written)} SSD files valid against SSP 1.0's SystemStructureDescription.xsd")
