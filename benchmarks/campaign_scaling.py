@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from cosim.api import ensure_fmus
-from cosim.campaign import load_campaign, run_campaign
+from cosim.studies.campaign import load_campaign, run_campaign
 
 CAMPAIGN = """
 name = "scaling"

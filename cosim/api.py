@@ -16,7 +16,7 @@ from fmus.build import DEFAULT_OUT, RECIPES, build
 
 from .master import run_system
 from .metrics import summarize
-from .results import update_summary, write_csv
+from .results import OutputError, update_summary, write_csv
 from .scenario import Scenario, build_system, load_scenario, write_system
 from .ssp import read_ssd
 
@@ -91,11 +91,19 @@ def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Pa
         bar = Progress(f"[{scenario.name} {law}]", progress)
         result = run_system(read_ssd(ssd), algorithm=algorithm, progress=bar)
         bar.done(result.complete)
-        write_csv(result.data, out / scenario.name / f"{law}.csv")
         entry = summarize(result.data, controlled_dofs(scenario)) if len(result.data) > 1 else {}
         entry.update(complete=result.complete, algorithm=algorithm, stop_time=float(result.data["time"][-1]))
         if not result.complete:
             entry["error"] = result.error
+        try:
+            write_csv(result.data, out / scenario.name / f"{law}.csv")
+        except OutputError as err:  # no CSV that looks whole; say so where the summary is, if it can be
+            entry.update(complete=False, error=str(err))
+            try:
+                update_summary(out, scenario.name, law, entry)
+            except OutputError:
+                pass
+            raise
         update_summary(out, scenario.name, law, entry)
         entries[law] = entry
     return entries

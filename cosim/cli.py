@@ -9,11 +9,12 @@ from pathlib import Path
 
 from fmus.build import DEFAULT_OUT, RECIPES
 
-from .campaign import CampaignError
 from .fmu import FmuError
 from .master import ALGORITHMS, CosimError
 from .scenario import ScenarioError
 from .ssp import SspError
+from .studies.campaign import CampaignError
+from .studies.store import IdentityError
 
 
 def _laws(text: str | None):
@@ -82,13 +83,13 @@ def cmd_plot(args) -> int:
 
 
 def cmd_campaign(args) -> int:
-    from .campaign import load_campaign, run_campaign
-    from .campaign_report import write_report
+    from .studies.campaign import load_campaign, run_campaign
+    from .studies.report import write_report
 
     campaign = load_campaign(args.file, samples=args.samples)
     out = Path(args.out or Path("results") / "campaigns" / campaign.name)
     run_campaign(campaign, out, fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler,
-                 serial=args.serial, progress=not args.quiet)
+                 serial=args.serial, progress=not args.quiet, keep_failed=args.keep_failed, restart=args.restart)
     report = write_report(out)
     print(report.read_text())
     print(f"results in {out / 'results.csv'}; report in {report}")
@@ -149,6 +150,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--serial", action="store_true", help="run in this process, one after the other (debugging)")
     c.add_argument("--out", default=None, help="output folder (default results/campaigns/<name>)")
     c.add_argument("--fmus", default=None)
+    c.add_argument("--keep-failed", action="store_true", help="keep failed runs instead of retrying them")
+    c.add_argument("--restart", action="store_true", help="discard the results in --out of a different campaign")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=cmd_campaign)
     e = sub.add_parser("export", help="write a scenario's system for other tools (.ssd, or .ssp with the FMUs)")
@@ -164,9 +167,14 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except (CampaignError, ScenarioError, SspError, CosimError, FmuError, FileNotFoundError, ValueError) as err:
+    except (CampaignError, IdentityError, ScenarioError, SspError, CosimError, FmuError, FileNotFoundError,
+            ValueError) as err:
         print(f"auv-cosim: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # an output that could not be written: what exists is marked incomplete
+        where = f"{err.filename}: " if err.filename and str(err.filename) not in str(err) else ""
+        print(f"auv-cosim: error: {where}{err.strerror if where and err.strerror else err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("auv-cosim: interrupted; summary.json holds every run that finished", file=sys.stderr)
         return 130

@@ -11,6 +11,7 @@ import hashlib
 import os
 import shutil
 import tempfile
+import zipfile
 from ctypes import byref
 from pathlib import Path
 
@@ -85,7 +86,12 @@ class FmuInstance:
         self.messages: list[tuple[str, str]] = []
         if not self.path.exists():
             raise FmuError(f"{name}: FMU file {self.path} does not exist (run 'auv-cosim build')")
-        self.md = read_model_description(str(self.path))
+        if not zipfile.is_zipfile(self.path):
+            raise FmuError(f"{name}: {self.path} is not an FMU (not a zip archive)")
+        try:
+            self.md = read_model_description(str(self.path))
+        except Exception as err:  # fmpy raises what its XML and zip readers raise
+            raise FmuError(f"{name}: {self.path} has no readable modelDescription.xml: {err}") from None
         self.variables = {v.name: v for v in self.md.modelVariables}
         self._dir = _unzip(self.path)
         self._slave = FMU2Slave(

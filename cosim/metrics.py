@@ -38,6 +38,16 @@ def integral_abs_input(data: np.ndarray, dof: str) -> float:
     return trapezoid(np.abs(data[f"plant.tau_applied.{FORCES[DOFS.index(dof)]}"]), data["time"])
 
 
+METRICS = {"rmse": rmse, "int": integral_abs_input}
+METRIC_KINDS = tuple(METRICS)
+
+
+def compute_metric(data: np.ndarray, name: str) -> float:
+    """A metric by its campaign name, ``<kind>.<dof>`` (``rmse.z``, ``int.psi``)."""
+    kind, _, dof = name.partition(".")
+    return METRICS[kind](data, dof)
+
+
 def summarize(data: np.ndarray, dofs=("z", "psi")) -> dict:
     """{"rmse": {dof: value}, "int": {dof: value}} in the units of the paper's tables."""
     return {"rmse": {d: rmse(data, d) for d in dofs}, "int": {d: integral_abs_input(data, d) for d in dofs}}

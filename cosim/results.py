@@ -2,19 +2,42 @@
 
 from __future__ import annotations
 
+import io
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 
+class OutputError(OSError):
+    """Results could not be written; the message names the path."""
+
+
+def write_atomically(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` whole or not at all (a temporary file renamed over it): a full disk
+    or a read-only folder leaves no truncated file that looks like a result."""
+    path = Path(path)
+    staged = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staged.write_text(text)
+        staged.replace(path)
+    except OSError as err:
+        try:
+            staged.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
+    return path
+
+
 def write_csv(data: np.ndarray, path: str | Path) -> Path:
     """Named columns, 17 significant digits: reading back gives the same doubles, bit for bit."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     table = np.column_stack([data[n] for n in data.dtype.names]) if len(data) else np.empty((0, len(data.dtype)))
-    np.savetxt(path, table, fmt="%.17g", delimiter=",", header=",".join(data.dtype.names), comments="")
-    return path
+    buffer = io.StringIO()
+    np.savetxt(buffer, table, fmt="%.17g", delimiter=",", header=",".join(data.dtype.names), comments="")
+    return write_atomically(path, buffer.getvalue())
 
 
 def read_csv(path: str | Path) -> np.ndarray:
@@ -37,9 +60,4 @@ def update_summary(out: str | Path, scenario: str, law: str, entry: dict) -> Pat
     """Add one run to summary.json (scenario -> law -> metric -> DOF), keeping earlier runs."""
     summary = read_summary(out)
     summary.setdefault(scenario, {})[law] = entry
-    path = Path(out) / "summary.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(path)
-    return path
+    return write_atomically(Path(out) / "summary.json", json.dumps(summary, indent=2) + "\n")

@@ -8,7 +8,9 @@ the four FMUs, their connections, and the scenario's values as parameter binding
 from __future__ import annotations
 
 import math
+import re
 import sys
+import zipfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -41,6 +43,36 @@ class ScenarioError(ValueError):
     """A scenario file is missing or wrong; the message names the file and the field."""
 
 
+PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+def check_name(name) -> str:
+    """A name that becomes a file or folder name: letters, digits and ``_.+-``, no path."""
+    if not (isinstance(name, str) and PLAIN_NAME.fullmatch(name) and ".." not in name):
+        raise ScenarioError(f"name = {name!r} must be a plain file name (letters, digits, '_', '.', '+', '-'; "
+                            "no '/' or '..')")
+    return name
+
+
+def check_horizon(stop_time: float, step_size: float) -> int:
+    """The number of steps, if ``step_size`` divides ``stop_time`` to 1e-9 relative; else a ScenarioError
+    that says which values would."""
+    for key, value in (("stop_time", stop_time), ("step_size", step_size)):
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                and value > 0):
+            raise ScenarioError(f"{key} = {value!r} must be a positive number")
+    ratio = stop_time / step_size
+    steps = round(ratio)
+    if steps >= 1 and abs(steps * step_size - stop_time) <= 1e-9 * stop_time:
+        return steps
+    below, above = math.floor(ratio), math.ceil(ratio)
+    stops = [f"{k * step_size:g}" for k in (below, above) if k >= 1]
+    steps_ = [f"{stop_time / k:g}" for k in (above, above + 1)]
+    raise ScenarioError(f"step_size = {step_size!r} does not divide stop_time = {stop_time!r} "
+                        f"({ratio:.6g} steps): use stop_time = {' or '.join(stops)}, or step_size = "
+                        f"{' or '.join(steps_)}")
+
+
 @dataclass
 class Scenario:
     name: str
@@ -68,15 +100,20 @@ class Scenario:
 
     def validate(self) -> Scenario:
         where = self.source
+        try:
+            check_name(self.name)
+            check_horizon(self.stop_time, self.step_size)
+        except ScenarioError as err:
+            raise ScenarioError(f"{where}: {err}") from None
+        if not (isinstance(self.laws, list) and all(isinstance(law, str) for law in self.laws)):
+            raise ScenarioError(f"{where}: laws = {self.laws!r} must be a list of law names")
         for law in self.laws:
             if law not in LAWS:
                 raise ScenarioError(f"{where}: laws: unknown law {law!r}; known laws: {', '.join(LAWS)}")
         if not self.laws:
             raise ScenarioError(f"{where}: laws: at least one law is needed")
-        for key in ("stop_time", "step_size"):
-            value = getattr(self, key)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ScenarioError(f"{where}: {key} = {value!r} must be a positive number")
+        if self.vehicle is not None and not isinstance(self.vehicle, str):
+            raise ScenarioError(f"{where}: vehicle = {self.vehicle!r} must be a parameter set's name or JSON file")
         unknown = set(self.parameters) - set(COMPONENTS)
         if unknown:
             raise ScenarioError(f"{where}: parameters: unknown component {sorted(unknown)}; "
@@ -118,9 +155,10 @@ def parse_scenario(text: str, path: str | Path = "<text>") -> Scenario:
     params = data.get("parameters", {})
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise ScenarioError(f"{path}: 'parameters' must be tables [parameters.<component>]")
+    laws = data.get("laws", ["PD", "PID", "RPD"])
     return Scenario(
-        name=str(data["name"]), title=str(data.get("title", "")), vehicle=data.get("vehicle"),
-        laws=list(data.get("laws", ["PD", "PID", "RPD"])),
+        name=data["name"], title=str(data.get("title", "")), vehicle=data.get("vehicle"),
+        laws=list(laws) if isinstance(laws, list) else laws,
         stop_time=data.get("stop_time", 70.0), step_size=data.get("step_size", 0.05),
         parameters={k: dict(v) for k, v in params.items()}, source=str(path),
     ).validate()
@@ -159,7 +197,12 @@ def connections() -> list[Connection]:
 
 @lru_cache(maxsize=32)
 def _variables(fmu: str) -> dict:
-    md = read_model_description(fmu)
+    if not zipfile.is_zipfile(fmu):
+        raise ScenarioError(f"{fmu} is not an FMU (not a zip archive)")
+    try:
+        md = read_model_description(fmu)
+    except Exception as err:  # fmpy raises what its XML and zip readers raise
+        raise ScenarioError(f"{fmu} has no readable modelDescription.xml: {err}") from None
     return {v.name: (v.causality, v.type, v.unit if hasattr(v, "unit") else None) for v in md.modelVariables}
 
 

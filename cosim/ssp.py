@@ -17,6 +17,8 @@ from xml.etree import ElementTree as ET
 
 from fmus.fmi import base_unit
 
+from .results import write_atomically
+
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -154,9 +156,7 @@ def write_ssd(system: System, path: str | Path, variable_types: dict | None = No
     algorithm = ET.SubElement(annotation, _q("osp", "Algorithm"))
     ET.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": repr(system.step_size)})
     ET.indent(root)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
-    return path
+    return write_atomically(path, ET.tostring(root, encoding="unicode", xml_declaration=True))
 
 
 def pack_ssp(ssd: str | Path, out: str | Path) -> Path:
@@ -218,6 +218,8 @@ def read_ssd(path: str | Path) -> System:
         name, source = el.get("name"), el.get("source")
         if not name or not source:
             raise SspError(f"{path}: an ssd:Component lacks its name or source attribute")
+        if any(c.name == name for c in components):
+            raise SspError(f"{path}: two components are named {name!r}; every ssd:Component needs its own name")
         components.append(Component(name, source, _read_parameters(path, name, el)))
     names = {c.name for c in components}
     if not components:
@@ -238,6 +240,10 @@ def read_ssd(path: str | Path) -> System:
             factor, offset = float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0))
         if el.find("ssc:MapTransformation", NS) is not None:
             raise SspError(f"{path}: ssc:MapTransformation on {attrs} is not supported")
+        fed = next((c for c in connections if (c.end_element, c.end_connector) == (attrs[2], attrs[3])), None)
+        if fed is not None:
+            raise SspError(f"{path}: input {attrs[2]}.{attrs[3]} is fed by two connections, from "
+                           f"{fed.start_element}.{fed.start_connector} and from {attrs[0]}.{attrs[1]}")
         connections.append(Connection(*attrs, factor=factor, offset=offset))
     system = System(sys_el.get("name") or root.get("name") or path.stem, components, connections, base=path.parent)
     experiment = root.find("ssd:DefaultExperiment", NS)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -11,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.campaign import CampaignError, load_campaign, run_campaign
-from cosim.campaign_report import summarize, write_report
+from cosim.studies.campaign import CampaignError, load_campaign, run_campaign
+from cosim.studies.report import summarize, write_report
 
 EXAMPLE = Path(__file__).parent.parent / "examples" / "campaign.toml"
 
@@ -21,7 +22,7 @@ name = "small"
 scenario = "s1_nominal"
 laws = ["PD", "RPD"]
 samples = 8
-method = "lhs"
+method = "sobol"
 seed = 3
 stop_time = 4.0
 metrics = ["rmse.z", "int.z"]
@@ -49,6 +50,18 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
+def stored(out) -> int:
+    """Runs committed to a campaign's store so far (0 before it exists)."""
+    path = Path(out) / "results.sqlite"
+    if not path.exists():
+        return 0
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5) as db:
+        try:
+            return db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+        except sqlite3.OperationalError:
+            return 0
+
+
 def test_small_campaign_on_dask_then_resume_runs_only_the_missing_rows(fmu_dir, tmp_path, capfd):
     campaign = load_campaign(write(tmp_path, SMALL))
     out = tmp_path / "out"
@@ -62,11 +75,9 @@ def test_small_campaign_on_dask_then_resume_runs_only_the_missing_rows(fmu_dir, 
         by_sample.setdefault(r["sample"], set()).add(r["plant.floater.B"])
     assert all(len(v) == 1 for v in by_sample.values())
     # lose half the rows, as after an interrupted run, and run the same campaign again
+    with sqlite3.connect(out / "results.sqlite") as db:
+        db.execute("DELETE FROM runs WHERE sample >= 4")
     kept = first[:8]
-    with results.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(first[0]))
-        writer.writeheader()
-        writer.writerows(kept)
     capfd.readouterr()
     run_campaign(campaign, out, fmu_dir=fmu_dir, workers=2)
     assert "8 runs kept" in capfd.readouterr().err
@@ -93,6 +104,16 @@ values = [0.01, -1.0]
     assert all(r["status"] == "ok" for r in table if float(r["plant.h"]) > 0)
     report = write_report(tmp_path / "out")
     assert "failed" in report.read_text()
+    # a rerun retries the failed runs, keeping their earlier error beside the new one
+    again = rows(run_campaign(campaign, tmp_path / "out", fmu_dir=fmu_dir, serial=True, progress=False))
+    retried = [r for r in again if r["status"] == "failed"]
+    assert len(retried) == len(failed) and all(r["previous_error"] == r["error"] for r in retried)
+    ok_before = {(r["sample"], r["law"]): r for r in table if r["status"] == "ok"}
+    assert all(r == {**ok_before[(r["sample"], r["law"])]} for r in again if r["status"] == "ok")
+    # --keep-failed runs nothing
+    kept = rows(run_campaign(campaign, tmp_path / "out", fmu_dir=fmu_dir, serial=True, progress=False,
+                             keep_failed=True))
+    assert kept == again
 
 
 def test_report_statistics_match_numpy(fmu_dir, tmp_path):
@@ -114,8 +135,8 @@ def test_report_statistics_match_numpy(fmu_dir, tmp_path):
     assert worst, "the worst samples are written as scenarios"
 
 
-def test_draws_are_stratified_reproducible_and_within_bounds(tmp_path):
-    text = SMALL.replace("samples = 8", "samples = 50") + """
+def test_draws_are_stratified_reproducible_extensible_and_within_bounds(tmp_path):
+    text = SMALL.replace("samples = 8", "samples = 32") + """
 [parameters."plant.extra_damping.N"]
 distribution = "normal"
 mean = 0.45
@@ -136,8 +157,14 @@ values = [1, 2, 3]
     draws = campaign.draws()
     assert draws == campaign.draws()
     b = np.array([d["plant.floater.B"] for d in draws])
-    strata = np.floor(b / 18.0 * 50).astype(int)
-    assert sorted(strata) == list(range(50))  # Latin hypercube: one draw per stratum
+    strata = np.floor(b / 18.0 * 32).astype(int)
+    assert sorted(strata) == list(range(32))  # scrambled Sobol, 2^5 points: one draw per stratum
+    grown = load_campaign(write(tmp_path, text), samples=64).draws()
+    assert grown[:32] == draws  # more samples extend the campaign, they do not redraw it
+    for method in ("sobol", "random"):
+        c = load_campaign(write(tmp_path, text.replace('method = "sobol"', f'method = "{method}"')), samples=5)
+        assert c.draws() == load_campaign(write(tmp_path, text.replace('method = "sobol"', f'method = "{method}"')),
+                                          samples=20).draws()[:5]
     damping = np.array([d["plant.extra_damping.N"] for d in draws])
     assert damping.min() >= 0.0 and damping.max() <= 1.5
     assert all(d["plant.seed"] in (1, 2, 3) and isinstance(d["plant.seed"], int) for d in draws)
@@ -153,6 +180,7 @@ values = [1, 2, 3]
     (('laws = ["PD", "RPD"]', 'laws = ["PD", "LQG"]'), "unknown law 'LQG'"),
     (('distribution = "uniform"', 'distribution = "beta"'), "distribution 'beta'"),
     (("samples = 8", "samples = 0"), "samples = 0"),
+    (('method = "sobol"', 'method = "lhs"'), "method 'lhs'"),
 ])
 def test_bad_campaign_files_are_named_before_anything_runs(fmu_dir, tmp_path, change, needle):
     text = SMALL.replace(*change)
@@ -191,7 +219,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_the_rerun_completes_the_rest(fmu_dir
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = out / "results.csv"
     deadline = time.time() + 120
-    while time.time() < deadline and (not results.exists() or len(rows(results)) < 4):
+    while time.time() < deadline and stored(out) < 4:
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -202,7 +230,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_the_rerun_completes_the_rest(fmu_dir
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     final = rows(results)
-    assert final[: len(kept)] == kept
+    assert all(r in final for r in kept)  # kept as they were, not run again
     assert sorted((int(r["sample"]), r["law"]) for r in final) == [(i, law) for i in range(20) for law in ("PD", "RPD")]
 
 
@@ -226,7 +254,7 @@ def test_a_killed_worker_loses_no_row(fmu_dir, tmp_path):
                             stderr=subprocess.PIPE, text=True)
     results = out / "results.csv"
     deadline = time.time() + 120
-    while time.time() < deadline and (not results.exists() or len(rows(results)) < 2):
+    while time.time() < deadline and stored(out) < 2:
         time.sleep(0.2)
     workers = [c for c in _children(proc.pid) if "distributed" in Path(f"/proc/{c}/cmdline").read_text()
                or "multiprocessing" in Path(f"/proc/{c}/cmdline").read_text()]

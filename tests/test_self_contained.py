@@ -288,8 +288,8 @@ def test_on_another_machine_a_python_of_another_minor_version_runs_every_fmu(fmu
 
 def test_campaign_workers_need_only_the_fmus_as_data(fmus, tmp_path):
     """A worker given the scenario text and the FMU bytes runs a sample with the FMUs' folder gone."""
-    from cosim.campaign import run_one
     from cosim.scenario import dump_scenario, load_scenario
+    from cosim.studies.campaign import run_one
 
     copy = tmp_path / "fmus"
     copy.mkdir()

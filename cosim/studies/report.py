@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -12,17 +11,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .plots import COLORS  # noqa: E402
-from .scenario import dump_scenario, load_scenario  # noqa: E402
+from ..plots import COLORS  # noqa: E402
+from ..scenario import dump_scenario, parse_scenario  # noqa: E402
+from .store import Store, write_atomically  # noqa: E402
 
 UNITS = {"rmse.z": "m", "rmse.psi": "deg", "int.z": "N s", "int.psi": "N m s"}
 
 
 def _table(out: Path):
-    spec = json.loads((out / "campaign.json").read_text())
-    with (out / "results.csv").open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    return spec, rows
+    """The campaign's identity (with the sample count last run) and its rows of those samples."""
+    with Store(out) as store:
+        spec = {**store.meta("identity"), "samples": store.meta("samples")}
+        return spec, store.rows(spec["samples"])
 
 
 def bootstrap_ci(values: np.ndarray, level: float = 0.95, resamples: int = 4000, seed: int = 0):
@@ -39,6 +39,8 @@ def summarize(out: str | Path) -> dict:
     laws, metrics = spec["laws"], spec["metrics"]
     ok = [r for r in rows if r["status"] == "ok"]
     value = {(int(r["sample"]), r["law"]): {m: float(r[m]) for m in metrics} for r in ok}
+    targets = [p["target"] for p in spec["parameters"]]
+    draws = {int(r["sample"]): {t: r[t] for t in targets} for r in rows}
     result = {"campaign": spec["name"], "runs": len(rows), "ok": len(ok), "laws": {}, "paired": {},
               "failed": [{k: r[k] for k in ("sample", "law", "error")} for r in rows if r["status"] != "ok"],
               "worst": []}
@@ -65,7 +67,7 @@ def summarize(out: str | Path) -> dict:
     for law in laws:
         ranked = sorted(((v[first], s) for (s, lw), v in value.items() if lw == law), reverse=True)[:3]
         for score, s in ranked:
-            result["worst"].append({"law": law, "sample": s, first: score, "parameters": spec["draws"][s]})
+            result["worst"].append({"law": law, "sample": s, first: score, "parameters": draws[s]})
     return result
 
 
@@ -73,6 +75,9 @@ def figures(out: Path, summary: dict) -> list[Path]:
     spec, rows = _table(out)
     laws, metrics = spec["laws"], spec["metrics"]
     ok = [r for r in rows if r["status"] == "ok"]
+    paths = []
+    if not ok:  # nothing to draw: every run failed
+        return paths
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 4.2), squeeze=False)
     for ax, m in zip(axes[0], metrics):
         data = [[float(r[m]) for r in ok if r["law"] == law] for law in laws]
@@ -82,27 +87,28 @@ def figures(out: Path, summary: dict) -> list[Path]:
             patch.set_facecolor(COLORS.get(law, "tab:gray"))
             patch.set_alpha(0.5)
         ax.set_ylabel(f"{m} [{UNITS.get(m, '')}]")
-        ax.set_yscale("log" if m.startswith("rmse") else "linear")
+        positive = all(x > 0 for series in data for x in series)
+        ax.set_yscale("log" if m.startswith("rmse") and positive else "linear")
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"{spec['name']}: {summary['ok']} runs ({spec['samples']} paired draws x {len(laws)} laws)")
     fig.tight_layout()
-    paths = [out / "figures" / "distributions.png"]
+    paths.append(out / "figures" / "distributions.png")
     paths[0].parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(paths[0], dpi=110)
     plt.close(fig)
     # each metric against each uncertain parameter: where a law breaks down
-    targets = [k for k in spec["draws"][0]] if spec["draws"] else []
+    targets = [p["target"] for p in spec["parameters"]]
     if targets:
         m = metrics[0]
         fig, axes = plt.subplots(1, len(targets), figsize=(4.2 * len(targets), 3.8), squeeze=False, sharey=True)
         for ax, target in zip(axes[0], targets):
             for law in laws:
-                pts = [(float(r[target]), float(r[m])) for r in ok if r["law"] == law]
+                pts = [(float(r[target]), float(r[m])) for r in ok if r["law"] == law and _numeric(r[target])]
                 if pts:
                     x, y = zip(*pts)
                     ax.scatter(x, y, s=10, alpha=0.7, color=COLORS.get(law), label=law)
             ax.set_xlabel(target)
-            ax.set_yscale("log")
+            ax.set_yscale("log" if all(float(r[m]) > 0 for r in ok) else "linear")
             ax.grid(True, alpha=0.3)
         axes[0][0].set_ylabel(f"{m} [{UNITS.get(m, '')}]")
         axes[0][0].legend()
@@ -117,8 +123,8 @@ def write_report(out: str | Path) -> Path:
     """report.json, report.md, figures, and a scenario file for each worst sample."""
     out = Path(out)
     summary = summarize(out)
-    (out / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
-    spec = json.loads((out / "campaign.json").read_text())
+    write_atomically(out / "report.json", json.dumps(summary, indent=2) + "\n")
+    spec, _ = _table(out)
     lines = [f"# Campaign {summary['campaign']}", "",
              f"{summary['ok']} of {summary['runs']} runs completed ({len(summary['failed'])} failed).", "",
              "| law | metric | n | median | 5th pct | 95th pct | worst |", "|---|---|---|---|---|---|---|"]
@@ -135,7 +141,7 @@ def write_report(out: str | Path) -> Path:
                          f"{100 * s['better_fraction']:.0f} % |")
     worst_dir = out / "worst"
     worst_dir.mkdir(exist_ok=True)
-    scenario = load_scenario(out / "scenario.toml")
+    scenario = parse_scenario(spec["scenario"], out / "scenario.toml")
     lines += ["", f"Worst samples by {spec['metrics'][0]} (rerun one as a plain scenario):", ""]
     for w in summary["worst"]:
         name = f"{summary['campaign']}_sample{w['sample']}_{w['law']}"
@@ -146,7 +152,7 @@ def write_report(out: str | Path) -> Path:
         worst = type(scenario)(name, f"{summary['campaign']} sample {w['sample']}", [w["law"]], scenario.stop_time,
                                scenario.step_size, params, vehicle=scenario.vehicle)
         path = worst_dir / f"{name}.toml"
-        path.write_text(dump_scenario(worst))
+        write_atomically(path, dump_scenario(worst))
         shown = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
                           for k, v in w["parameters"].items())
         lines.append(f"- {w['law']} sample {w['sample']}: {spec['metrics'][0]} = {w[spec['metrics'][0]]:.4g} "
@@ -156,6 +162,8 @@ def write_report(out: str | Path) -> Path:
                                               for f in summary["failed"][:20]]
     paths = figures(out, summary)
     lines += [""] + [f"![{p.stem}]({p.relative_to(out)})" for p in paths]
-    report = out / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    return report
+    return write_atomically(out / "report.md", "\n".join(lines) + "\n")
+
+
+def _numeric(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)

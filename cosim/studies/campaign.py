@@ -2,14 +2,15 @@
 
 A campaign file (TOML) names a base scenario, the laws to compare, the uncertain parameters with
 their distributions, the sample count and method, and the metrics to collect. Every sample runs
-every law on the same draw, so the comparisons are paired. Rows stream to ``results.csv`` as runs
-finish; rerunning the same command keeps the rows already there and runs only the rest.
+every law on the same draw, so the comparisons are paired. Each finished run is committed to the
+folder's store (``results.sqlite``) as it finishes; rerunning the same command keeps what is there,
+retries failed runs and runs the rest. ``results.csv`` is exported from the store.
 
     name = "buoyancy_damping"
     scenario = "s1_nominal"
     laws = ["PD", "RPD"]
     samples = 200
-    method = "lhs"              # or "random"
+    method = "sobol"            # or "random"; both extensible: more samples keep the first draws
     seed = 7
     metrics = ["rmse.z", "rmse.psi", "int.z"]
 
@@ -21,13 +22,12 @@ finish; rerunning the same command keeps the rows already there and runs only th
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from statistics import NormalDist
 
@@ -35,17 +35,32 @@ import numpy as np
 
 from controller.laws import LAWS
 
-from .scenario import COMPONENTS, Scenario, ScenarioError, _variables, load_scenario, read_toml
+from ..metrics import METRIC_KINDS, compute_metric
+from ..scenario import (
+    COMPONENTS,
+    DOFS,
+    Scenario,
+    ScenarioError,
+    _variables,
+    check_name,
+    dump_scenario,
+    load_scenario,
+    read_toml,
+)
+from .store import FIXED, Store, export_csv
 
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
-METHODS = ("random", "lhs")
-METRICS = ("rmse", "int")
+METHODS = ("sobol", "random")
 KEYS = {"name", "scenario", "laws", "samples", "method", "seed", "metrics", "stop_time", "parameters"}
-FIXED = ["sample", "law", "status", "error", "wall_s"]
+SPEC_FIELDS = ("distribution", "low", "high", "mean", "std", "mu", "sigma", "values")
 
 
 class CampaignError(ValueError):
     """A campaign file or option is wrong; raised before any simulation starts."""
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 @dataclass(frozen=True)
@@ -81,19 +96,29 @@ class Uncertain:
                 raise CampaignError(f"{field_}: a {self.distribution} distribution needs {name!r}")
         for name in ("low", "high", "mean", "std", "mu", "sigma"):
             value = getattr(self, name)
-            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+            if value is not None and not _number(value):
                 raise CampaignError(f"{field_}: {name} = {value!r} is not a finite number")
         for name in ("std", "sigma"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise CampaignError(f"{field_}: {name} = {getattr(self, name)!r} must be > 0")
         if self.low is not None and self.high is not None and not self.low < self.high:
             raise CampaignError(f"{field_}: low = {self.low!r} must be below high = {self.high!r}")
-        if self.distribution == "lognormal" and self.low is not None and self.low < 0:
-            raise CampaignError(f"{field_}: a lognormal value is positive; low = {self.low!r} < 0")
+        if self.distribution == "lognormal":
+            for name in ("low", "high"):
+                bound = getattr(self, name)
+                if bound is not None and (bound < 0 or (name == "high" and bound == 0)):
+                    raise CampaignError(f"{field_}: a lognormal value is positive; {name} = {bound!r} "
+                                        f"must be {'>= 0' if name == 'low' else '> 0'}")
+        if self.distribution == "choice":
+            kinds = {type(v) for v in self.values}
+            if not self.values or any(isinstance(v, (list, dict)) for v in self.values) or len(kinds) > 1 and \
+                    kinds != {int, float}:
+                raise CampaignError(f"{field_}: values = {list(self.values)!r} must be a list of numbers, or of "
+                                    "booleans, or of strings")
         return self
 
     def quantile(self, u: float):
-        """The value at cumulative probability u in (0, 1), truncated to [low, high] where given."""
+        """The value at cumulative probability u in [0, 1), truncated to [low, high] where given."""
         if self.distribution == "choice":
             return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
         if self.distribution == "uniform":
@@ -107,7 +132,12 @@ class Uncertain:
             hi = math.log(self.high) if self.high is not None else None
         p_lo = base.cdf(lo) if lo is not None else 0.0
         p_hi = base.cdf(hi) if hi is not None else 1.0
-        return transform(base.inv_cdf(p_lo + u * (p_hi - p_lo)))
+        p = min(max(p_lo + u * (p_hi - p_lo), 1e-15), 1.0 - 1e-15)  # inv_cdf is infinite at 0 and 1
+        return transform(base.inv_cdf(p))
+
+    def spec(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()
+                if v not in (None, ())}
 
 
 @dataclass
@@ -117,7 +147,7 @@ class Campaign:
     laws: list[str]
     parameters: list[Uncertain]
     samples: int = 100
-    method: str = "lhs"
+    method: str = "sobol"
     seed: int = 0
     metrics: list[str] = field(default_factory=lambda: ["rmse.z", "rmse.psi"])
     source: str = "<memory>"
@@ -125,81 +155,126 @@ class Campaign:
     def columns(self) -> list[str]:
         return FIXED + [p.target for p in self.parameters] + self.metrics
 
+    def unit_draws(self, n: int) -> np.ndarray:
+        """n points in [0, 1)^d. Both methods extend: the first n of a longer campaign are these."""
+        d = len(self.parameters)
+        if self.method == "sobol":
+            from scipy.stats import qmc
+
+            with warnings.catch_warnings():  # balance needs n a power of 2; extensibility matters more here
+                warnings.simplefilter("ignore", UserWarning)
+                return qmc.Sobol(d, scramble=True, seed=self.seed).random(n)
+        # a counter-based stream per sample: sample i's draw depends on (seed, i) alone
+        return np.array([np.random.default_rng([self.seed, i]).random(d) for i in range(n)]).reshape(n, d)
+
     def draws(self) -> list[dict]:
         """The parameter values of every sample: the same for a given seed, whoever runs them."""
-        rng = np.random.default_rng(self.seed)
-        n, d = self.samples, len(self.parameters)
-        if self.method == "lhs":  # one draw in each of n equal-probability strata, per dimension
-            u = (np.array([rng.permutation(n) for _ in range(d)]).T + rng.random((n, d))) / n
-        else:
-            u = rng.random((n, d))
+        u = self.unit_draws(self.samples)
         return [{p.target: _plain(p.quantile(float(u[i, j]))) for j, p in enumerate(self.parameters)}
-                for i in range(n)]
+                for i in range(self.samples)]
+
+    def identity(self, fmu_guids: dict[str, str]) -> dict:
+        """Everything that determines a row (the sample count does not: more samples extend)."""
+        return {"name": self.name, "scenario": dump_scenario(self.scenario), "laws": list(self.laws),
+                "metrics": list(self.metrics), "method": self.method, "seed": self.seed,
+                "parameters": [p.spec() for p in self.parameters], "fmus": fmu_guids}
 
 
 def _plain(value):
     return value.item() if hasattr(value, "item") else value
 
 
+def _typed(path: Path, data: dict, key: str, check, rule: str, default=None):
+    value = data.get(key, default)
+    if not check(value):
+        raise CampaignError(f"{path}: {key} = {value!r} must be {rule}")
+    return value
+
+
 def load_campaign(path: str | Path, samples: int | None = None) -> Campaign:
-    """Read and check a campaign file: every name, distribution and law, before anything runs."""
+    """Read and check a campaign file: every name, type, distribution and law, before anything runs."""
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         raise CampaignError(f"{path}: no such campaign file")
     data = read_toml(path, KEYS, ("name", "scenario", "parameters"), CampaignError)
-    scenario_ref = Path(data["scenario"])
+    name = _typed(path, data, "name", lambda v: isinstance(v, str), "a string")
+    try:
+        check_name(name)
+    except ScenarioError as err:
+        raise CampaignError(f"{path}: name: {err}") from None
+    ref = _typed(path, data, "scenario", lambda v: isinstance(v, str) and v, "a scenario name or TOML file")
+    scenario_ref = Path(ref)
     if scenario_ref.suffix == ".toml" and not scenario_ref.is_absolute():
         scenario_ref = path.parent / scenario_ref
     try:
-        scenario = load_scenario(scenario_ref if scenario_ref.suffix == ".toml" else data["scenario"])
+        scenario = load_scenario(scenario_ref if scenario_ref.suffix == ".toml" else ref)
+        if "stop_time" in data:
+            scenario.stop_time = data["stop_time"]
+            scenario.validate()
     except ScenarioError as err:
-        raise CampaignError(f"{path}: scenario: {err}") from None
-    if "stop_time" in data:
-        scenario.stop_time = data["stop_time"]
-    laws = list(data.get("laws", scenario.laws))
+        raise CampaignError(f"{path}: {'stop_time' if 'stop_time' in data else 'scenario'}: {err}") from None
+    laws = _typed(path, data, "laws", lambda v: isinstance(v, list) and v and all(isinstance(x, str) for x in v),
+                  "a non-empty list of law names", scenario.laws)
     for law in laws:
         if law not in LAWS:
             raise CampaignError(f"{path}: laws: unknown law {law!r}; known laws: {', '.join(LAWS)}")
     n = samples if samples is not None else data.get("samples", 100)
-    if not (isinstance(n, int) and n >= 1):
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
         raise CampaignError(f"{path}: samples = {n!r} must be a whole number >= 1")
-    method = data.get("method", "lhs")
+    method = _typed(path, data, "method", lambda v: isinstance(v, str), "a string", "sobol")
+    if method == "lhs":
+        raise CampaignError(f"{path}: method 'lhs': a Latin hypercube changes every draw when the sample count "
+                            "changes, so a campaign could not grow; use 'sobol' (scrambled Sobol, extensible)")
     if method not in METHODS:
         raise CampaignError(f"{path}: method {method!r} is not one of {METHODS}")
-    metrics = list(data.get("metrics", ["rmse.z", "rmse.psi"]))
+    seed = _typed(path, data, "seed", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+                  "a whole number >= 0", 0)
+    metrics = _typed(path, data, "metrics", lambda v: isinstance(v, list) and v and all(isinstance(m, str) for m in v),
+                     "a non-empty list such as ['rmse.z']", ["rmse.z", "rmse.psi"])
     for m in metrics:
         kind, _, dof = m.partition(".")
-        if kind not in METRICS or dof not in ("x", "y", "z", "phi", "theta", "psi"):
-            raise CampaignError(f"{path}: metrics: {m!r} is not <rmse|int>.<dof>")
+        if kind not in METRIC_KINDS or dof not in DOFS:
+            raise CampaignError(f"{path}: metrics: {m!r} is not <{'|'.join(METRIC_KINDS)}>.<dof>")
+    table = data["parameters"]
+    if not isinstance(table, dict) or not table:
+        raise CampaignError(f"{path}: parameters = {table!r} must be tables [parameters.\"<component>.<name>\"] "
+                            "with a distribution each")
     params = []
-    for target, spec in data["parameters"].items():
+    for target, spec in table.items():
         if not isinstance(spec, dict):
-            raise CampaignError(f"{path}: parameters.{target} must be a table with a distribution")
-        component, _, name = target.partition(".")
-        if component not in COMPONENTS:
+            raise CampaignError(f"{path}: parameters.{target} = {spec!r} must be a table with a distribution")
+        component, _, pname = target.partition(".")
+        if component not in COMPONENTS or not pname:
             raise CampaignError(f"{path}: parameters.{target}: unknown component {component!r}; "
                                 f"components are {', '.join(COMPONENTS)}")
-        extra = set(spec) - {"distribution", "low", "high", "mean", "std", "mu", "sigma", "values"}
+        extra = set(spec) - set(SPEC_FIELDS)
         if extra:
             raise CampaignError(f"{path}: parameters.{target}: unknown field {sorted(extra)}")
+        values = spec.get("values", ())
+        if not isinstance(values, list | tuple):
+            raise CampaignError(f"{path}: parameters.{target}: values = {values!r} must be a list")
         params.append(Uncertain(target, spec.get("distribution", ""), spec.get("low"), spec.get("high"),
                                 spec.get("mean"), spec.get("std"), spec.get("mu"), spec.get("sigma"),
-                                tuple(spec.get("values", ()))).validate(str(path)))
-    campaign = Campaign(str(data["name"]), scenario, laws, params, n, method, int(data.get("seed", 0)), metrics,
-                        str(path))
-    return campaign
+                                tuple(values)).validate(str(path)))
+    return Campaign(name, scenario, laws, params, n, method, seed, metrics, str(path))
 
 
 def check_parameters(campaign: Campaign, fmu_dir: Path) -> None:
     """Every uncertain name must be a parameter of its FMU, of a type its draws fit."""
     for p in campaign.parameters:
         known = _variables(str(Path(fmu_dir) / f"{COMPONENTS[p.component]}.fmu"))
+        where = f"{campaign.source}: parameters.{p.target}"
         if p.parameter not in known or known[p.parameter][0] != "parameter":
-            raise CampaignError(f"{campaign.source}: parameters.{p.target}: {p.parameter!r} is not a parameter of "
-                                f"{COMPONENTS[p.component]}.fmu")
+            raise CampaignError(f"{where}: {p.parameter!r} is not a parameter of {COMPONENTS[p.component]}.fmu")
         kind = known[p.parameter][1]
         if kind in ("Integer", "Boolean") and p.distribution != "choice":
-            raise CampaignError(f"{campaign.source}: parameters.{p.target} is {kind}: use a choice distribution")
+            raise CampaignError(f"{where} is {kind}: use a choice distribution")
+        fits = {"Real": _number, "Integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+                "Boolean": lambda v: isinstance(v, bool), "String": lambda v: isinstance(v, str)}[kind]
+        bad = [v for v in p.values if not fits(v)]
+        if bad:
+            raise CampaignError(f"{where}: values: {bad[0]!r} is not a {kind} value, as {p.parameter!r} of "
+                                f"{COMPONENTS[p.component]}.fmu is")
 
 
 # -- one task: a co-simulation in a worker process --------------------------------------------------
@@ -207,10 +282,9 @@ def run_one(scenario_text: str, stop_time: float, law: str, sample: int, values:
             fmus: dict[str, bytes]) -> dict:
     """Run one sample with one law; never raises: a failure is a row with its error. The scenario and
     the FMUs arrive as data, so a worker needs no file system shared with the client."""
-    from .fmu import materialize
-    from .master import CosimError, run_system
-    from .metrics import integral_abs_input, rmse
-    from .scenario import build_system, parse_scenario
+    from ..fmu import materialize
+    from ..master import CosimError, run_system
+    from ..scenario import build_system, parse_scenario
 
     start = time.perf_counter()
     row = {"sample": sample, "law": law, "status": "ok", "error": "", **values}
@@ -227,26 +301,14 @@ def run_one(scenario_text: str, stop_time: float, law: str, sample: int, values:
             row.update(status="failed", error=result.error)
         if len(result.data) > 1:
             for m in metrics:
-                kind, _, dof = m.partition(".")
-                row[m] = (rmse if kind == "rmse" else integral_abs_input)(result.data, dof)
-    except (CosimError, ScenarioError, ValueError) as err:
+                row[m] = compute_metric(result.data, m)
+    except (CosimError, ScenarioError, ValueError, OSError) as err:
         row.update(status="failed", error=str(err))
     row["wall_s"] = round(time.perf_counter() - start, 4)
     return row
 
 
 # -- the campaign ------------------------------------------------------------------------------------
-def _read_rows(path: Path, columns: list[str]) -> list[dict]:
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames != columns:
-            raise CampaignError(f"{path} was written by a different campaign (columns {reader.fieldnames}); "
-                                "choose another --out")
-        return list(reader)
-
-
 class _Progress:
     def __init__(self, total: int, enabled: bool):
         self.total, self.done, self.enabled = total, 0, enabled
@@ -267,51 +329,43 @@ class _Progress:
         print(("\r" + text) if self.tty else text, end="" if self.tty else "\n", file=sys.stderr, flush=True)
 
 
+def fmu_guids(fmu_dir: Path) -> dict[str, str]:
+    """The GUID of each FMU: a digest of its bundled code, so it changes exactly when the code does."""
+    from fmpy import read_model_description
+
+    return {p.name: read_model_description(str(p)).guid for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+
+
 def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None = None, workers: int | None = None,
-                 scheduler: str | None = None, serial: bool = False, progress: bool = True) -> Path:
-    """Run what ``out/results.csv`` does not hold yet; returns its path."""
-    from .api import ensure_fmus
+                 scheduler: str | None = None, serial: bool = False, progress: bool = True,
+                 keep_failed: bool = False, restart: bool = False) -> Path:
+    """Run what ``out``'s store does not hold yet (and, unless ``keep_failed``, what failed there);
+    export ``results.csv``; return its path."""
+    from ..api import ensure_fmus
 
     fmu_dir = ensure_fmus(fmu_dir)
     check_parameters(campaign, fmu_dir)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     draws = campaign.draws()
-    spec = {"name": campaign.name, "source": campaign.source, "laws": campaign.laws, "samples": campaign.samples,
-            "method": campaign.method, "seed": campaign.seed, "metrics": campaign.metrics, "draws": draws}
-    spec_path = out / "campaign.json"
-    if spec_path.exists():
-        earlier = json.loads(spec_path.read_text())
-        if earlier["draws"][: len(draws)] != draws[: len(earlier["draws"])]:
-            raise CampaignError(f"{out} holds a campaign with other draws (seed or parameters changed); "
-                                "choose another --out")
-    spec_path.write_text(json.dumps(spec, indent=1) + "\n")
-    # the scenario as it will run, kept with the results (the workers get it as text)
-    from .scenario import dump_scenario
-
-    scenario_text = dump_scenario(campaign.scenario)
-    (out / "scenario.toml").write_text(scenario_text)
     results = out / "results.csv"
-    columns = campaign.columns()
-    done = {(int(r["sample"]), r["law"]) for r in _read_rows(results, columns)}
-    todo = [(i, law) for i in range(campaign.samples) for law in campaign.laws if (i, law) not in done]
-    if progress:
-        print(f"[campaign] {campaign.name}: {len(done)} runs kept from {results}, {len(todo)} to run", file=sys.stderr)
-    if not todo:
-        return results
-    new_file = not results.exists()
-    with results.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        if new_file:
-            writer.writeheader()
-            f.flush()
+    with Store(out, campaign.identity(fmu_guids(fmu_dir)), restart=restart) as store:
+        store.set_meta("samples", campaign.samples)
+        held = {(r["sample"], r["law"]): r for r in store.rows(campaign.samples)}
+        kept = {k: r for k, r in held.items() if r["status"] == "ok" or keep_failed}
+        retried = {k: r for k, r in held.items() if k not in kept}
+        todo = [(i, law) for i in range(campaign.samples) for law in campaign.laws if (i, law) not in kept]
+        if progress:
+            print(f"[campaign] {campaign.name}: {len(kept)} runs kept in {store.path}, {len(todo)} to run"
+                  + (f" ({len(retried)} failed before, retried)" if retried else ""), file=sys.stderr)
         bar = _Progress(len(todo), progress)
 
         def record(row):
-            writer.writerow(row)
-            f.flush()
+            previous = retried.get((row["sample"], row["law"]))
+            row["previous_error"] = previous["error"] if previous else ""
+            store.add(row)
             bar.tick(row)
 
+        scenario_text = dump_scenario(campaign.scenario)
         fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
         args = [(scenario_text, float(campaign.scenario.stop_time), law, i, draws[i], campaign.metrics)
                 for i, law in todo]
@@ -319,14 +373,16 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
             if serial:
                 for a in args:
                     record(run_one(*a, fmus))
-            else:
+            elif args:
                 _run_on_dask(args, fmus, record, workers, scheduler)
         except KeyboardInterrupt:
-            print(f"\n[campaign] interrupted: {bar.done} new runs are in {results}; rerun the same command to go on",
-                  file=sys.stderr)
+            print(f"\n[campaign] interrupted: {bar.done} new runs are in {store.path}; rerun the same command to "
+                  "go on", file=sys.stderr)
             raise
-    if progress and sys.stderr.isatty():
-        print(file=sys.stderr)
+        finally:
+            if progress and sys.stderr.isatty() and bar.done:
+                print(file=sys.stderr)
+            export_csv(results, store.rows(campaign.samples), campaign.columns())
     return results
 
 
