@@ -79,12 +79,20 @@ class Controller:
     controlled: tuple = (False, False, True, False, False, True)
     tau_max: tuple = (65.0, 65.0, 65.0, 16.0, 16.0, 16.0)
     Ts: float = 0.05
+    # Samples between computing a command and its acting on the plant, as the host's coupling imposes:
+    # 0 in the paper's loop (read, compute, send within one sample: Gauss-Seidel, controller first),
+    # 1 under Jacobi (libcosim, ecos, most FMI masters), where the command computed from the
+    # measurement at t_k acts during [t_k+1, t_k+2]. The observer's drift uses the command that acts.
+    delay: int = 0
 
     def __post_init__(self):
         if self.law not in LAWS:
             raise ValueError(f"unknown law {self.law!r}; known laws: {', '.join(LAWS)}")
         if not (self.Ts > 0.0 and math.isfinite(self.Ts)):
             raise ValueError(f"sample time Ts = {self.Ts!r} must be > 0")
+        if self.delay not in (0, 1):
+            raise ValueError(f"parameter delay = {self.delay!r} must be 0 (Gauss-Seidel, controller first) or 1 "
+                             "(Jacobi) samples")
         self.mask = [bool(c) for c in self.controlled]
         self.gains.validate(self.law, self.mask)
         self.limit = [float(x) for x in self.tau_max]
@@ -104,6 +112,7 @@ class Controller:
         self.integral = [0.0] * 6
         self._psi: float | None = None
         self._f_prev: list | None = None
+        self._sent = [0.0] * 6  # the body-frame command sent at the previous sample (the plant starts at 0)
 
     def unwrap_psi(self, psi: float) -> float:
         """Continuous yaw for the observer, whether or not the plant wraps its heading."""
@@ -157,13 +166,17 @@ class Controller:
         tau_cmd = _apply_transposed(R, tau_eta[:3]) + _apply_transposed(T, tau_eta[3:])
         tau = [min(max(t, -m), m) for t, m in zip(tau_cmd, self.limit)]
         saturated = tau != tau_cmd
-        tau_eta_applied = _earth_from_body(R, eta[3], eta[4], tau) if saturated else tau_eta
+        tau_eta_applied = earth_from_body(R, eta[3], eta[4], tau) if saturated else tau_eta
         if baseline == "PID":  # no integrator growth while the actuators cannot follow (anti-windup)
             self.integral = [i + (a if c and abs(ta - t) <= 1e-9 * (1.0 + abs(t)) else 0.0) * self.Ts
                              for i, a, c, ta, t in zip(self.integral, e, mask, tau_eta_applied, tau_eta)]
         if robust and not saturated:  # nor adaptive-gain growth
             self.K_hat += self.Ts * beta * math.sqrt(sum(x * x for x, c in zip(s, mask) if c))
-        self._f_prev = obs.drift(F, z2, [k * t for k, t in zip(M_inv, tau_eta_applied)])
+        # the force acting over [t_k, t_k+1]: this sample's command, or the previous one carried into
+        # the earth frame at this sample's attitude
+        acting = tau_eta_applied if self.delay == 0 else earth_from_body(R, eta[3], eta[4], self._sent)
+        self._sent = tau
+        self._f_prev = obs.drift(F, z2, [k * t for k, t in zip(M_inv, acting)])
         return ControlOutput(tau, tau_eta, e, list(d_hat), list(obs.sigma_hat), self.K_hat, saturated)
 
 
@@ -172,7 +185,7 @@ def _apply(A, x) -> list[float]:
     return [r[0] * x[0] + r[1] * x[1] + r[2] * x[2] for r in A]
 
 
-def _earth_from_body(R, phi: float, theta: float, tau) -> list[float]:
+def earth_from_body(R, phi: float, theta: float, tau) -> list[float]:
     """J^-T tau: R^-T = R, and T^-T from the closed form T^-1 = [[1, 0, -s0], [0, c1, c0 s1], [0, -s1, c0 c1]]
     (s0 = sin theta, c1 = cos phi, ...)."""
     cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)

@@ -14,8 +14,9 @@ from pathlib import Path
 from controller.trajectory import DOFS
 from fmus.build import DEFAULT_OUT, RECIPES, build
 
-from .master import run_system
+from .master import COMMAND_DELAY, CosimError, run_system
 from .metrics import summarize
+from .observer import analyse
 from .results import OutputError, update_summary, write_csv
 from .scenario import Scenario, build_system, load_scenario, write_system
 from .ssp import read_ssd
@@ -79,18 +80,27 @@ def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Pa
         progress: bool = True, overrides: dict | None = None) -> dict:
     """Run one scenario for each law; returns {law: summary entry}. Raises on a bad setup; a run
     that fails midway is written up to the failure and marked ``complete: false``."""
+    if algorithm not in COMMAND_DELAY:
+        raise CosimError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(COMMAND_DELAY)}")
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if stop_time is not None:
         scenario.stop_time = float(stop_time)
     fmu_dir = ensure_fmus(fmu_dir)
     out = Path(out)
     entries = {}
+    # the controller is told the command delay this coupling imposes, unless the scenario says otherwise
+    coupled = {"controller": {"delay": COMMAND_DELAY[algorithm]}}
+    for component, values in (overrides or {}).items():
+        coupled.setdefault(component, {}).update(values)
     for law in laws or scenario.laws:
-        system = build_system(scenario, law, fmu_dir, overrides=overrides)
+        if "delay" in scenario.parameters.get("controller", {}):
+            coupled["controller"].pop("delay", None)
+        system = build_system(scenario, law, fmu_dir, overrides=coupled)
         ssd = write_system(system, out / scenario.name / f"{law}.ssd")
         bar = Progress(f"[{scenario.name} {law}]", progress)
         result = run_system(read_ssd(ssd), algorithm=algorithm, progress=bar)
         bar.done(result.complete)
+        result.data = analyse(result.data, system)
         entry = summarize(result.data, controlled_dofs(scenario)) if len(result.data) > 1 else {}
         entry.update(complete=result.complete, algorithm=algorithm, stop_time=float(result.data["time"][-1]))
         if not result.complete:

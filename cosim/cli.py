@@ -116,10 +116,12 @@ def parser() -> argparse.ArgumentParser:
                                 "for underwater vehicles (Guerrero et al.)")
     sub = p.add_subparsers(dest="command", required=True)
 
-    def common(sp, out_default):
+    def common(sp, out_default, algorithm="jacobi"):
         sp.add_argument("--out", default=out_default, help=f"output folder (default {out_default})")
         sp.add_argument("--fmus", default=None, help=f"folder of built FMUs (default {DEFAULT_OUT}, built if missing)")
-        sp.add_argument("--algorithm", choices=ALGORITHMS, default="jacobi", help="coupling scheme (default jacobi)")
+        sp.add_argument("--algorithm", choices=ALGORITHMS, default=algorithm,
+                        help=f"coupling scheme (default {algorithm}); the controller is told the command delay it "
+                        "imposes")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
 
     b = sub.add_parser("build", help="build every FMU")
@@ -132,7 +134,7 @@ def parser() -> argparse.ArgumentParser:
     common(r, "results")
     r.set_defaults(func=cmd_run)
     pp = sub.add_parser("paper", help="the whole reproduction: scenarios 1-4, every law, figures, Tables 2-4")
-    common(pp, "results/paper")
+    common(pp, "results/paper", "gauss-seidel")
     pp.set_defaults(func=cmd_paper)
     v = sub.add_parser("validate", help="fmpy's validate_fmu on FMUs (default: the built ones)")
     v.add_argument("fmu", nargs="*")

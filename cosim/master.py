@@ -25,6 +25,9 @@ from .fmu import FmuError, FmuInstance
 from .ssp import SspError, System
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
+# samples between a controller's command and its acting on the plant, under each algorithm with the
+# controller listed before the plant (the StaController's parameter 'delay')
+COMMAND_DELAY = {"jacobi": 1, "gauss-seidel": 0}
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""The paper's performance criteria computed from logged signals: RMSE (36) and INT (37).
+"""The paper's performance criteria computed from logged signals: RMSE (36) and INT (37); the
+command's chatter; the observer's metrics against the true disturbance (``cosim/observer.py``).
 
 Tracking errors use the plant's true pose against the reference (angles wrapped, reported in deg);
 INT integrates the absolute generalised force the plant actually applied (body frame, after
@@ -8,7 +9,11 @@ Integrals are trapezoidal over the communication points.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from .observer import observer_metrics
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
 FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -38,16 +43,49 @@ def integral_abs_input(data: np.ndarray, dof: str) -> float:
     return trapezoid(np.abs(data[f"plant.tau_applied.{FORCES[DOFS.index(dof)]}"]), data["time"])
 
 
-METRICS = {"rmse": rmse, "int": integral_abs_input}
+def chatter(data: np.ndarray, dof: str) -> float:
+    """RMS of the applied force's sample-to-sample change (N or N m per sample): what a law's noise
+    and switching cost the thrusters."""
+    return float(np.sqrt(np.mean(np.diff(data[f"plant.tau_applied.{FORCES[DOFS.index(dof)]}"]) ** 2)))
+
+
+def _observer(key: str):
+    def metric(data: np.ndarray, dof: str) -> float:
+        return observer_metrics(data, dof)[key]
+
+    metric.__doc__ = f"The observer's {key} (cosim.observer.observer_metrics)."
+    return metric
+
+
+# campaign and tuning metric names: <kind>.<dof>
+METRICS = {"rmse": rmse, "int": integral_abs_input, "chatter": chatter, "d_converge": _observer("converge"),
+           "d_rms": _observer("rms"), "d_max": _observer("max"), "d_outside": _observer("outside")}
 METRIC_KINDS = tuple(METRICS)
+UNITS = {"rmse": ("m", "deg"), "int": ("N s", "N m s"), "chatter": ("N", "N m"), "d_converge": ("s", "s"),
+         "d_rms": ("m/s2", "rad/s2"), "d_max": ("m/s2", "rad/s2"), "d_outside": ("1", "1")}
+
+
+def unit(name: str) -> str:
+    """The unit of a metric named ``<kind>.<dof>``."""
+    kind, _, dof = name.partition(".")
+    return UNITS[kind][dof in ANGLES]
 
 
 def compute_metric(data: np.ndarray, name: str) -> float:
-    """A metric by its campaign name, ``<kind>.<dof>`` (``rmse.z``, ``int.psi``)."""
+    """A metric by its campaign name, ``<kind>.<dof>`` (``rmse.z``, ``int.psi``, ``d_rms.z``)."""
     kind, _, dof = name.partition(".")
     return METRICS[kind](data, dof)
 
 
+def _plain(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
 def summarize(data: np.ndarray, dofs=("z", "psi")) -> dict:
-    """{"rmse": {dof: value}, "int": {dof: value}} in the units of the paper's tables."""
-    return {"rmse": {d: rmse(data, d) for d in dofs}, "int": {d: integral_abs_input(data, d) for d in dofs}}
+    """{"rmse": {dof: value}, "int": ..., "chatter": ..., "observer": {metric: {dof: value}}} in the units
+    of the paper's tables (NaN, a metric that does not exist for the run, becomes null)."""
+    out = {kind: {d: _plain(METRICS[kind](data, d)) for d in dofs} for kind in ("rmse", "int", "chatter")}
+    if "observer.error.z" in data.dtype.names:
+        per_dof = {d: observer_metrics(data, d) for d in dofs}
+        out["observer"] = {key: {d: _plain(per_dof[d][key]) for d in dofs} for key in next(iter(per_dof.values()))}
+    return out

@@ -33,6 +33,7 @@ def _cell(value, digits):
     return "–" if value is None else f"{value:.{digits}f}"
 
 
+
 def _table(title, metric, paper, ours, laws, scenarios, digits, units):
     head = ["case"] + [f"{law} {d} {side}" for law in laws for d in DOF for side in ("ours", "paper")]
     lines = [f"### {title}", "", f"({units})", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -65,6 +66,34 @@ def _orderings(metric, paper, ours, pairs, scenarios):
     return lines
 
 
+NOISE_FREE = "_noise_free"  # suffix of the paper scenarios rerun with RPD and the sensors' noise off
+
+
+def _observer_table(summary: dict, scenarios) -> list[str]:
+    """Table 5 (ours): the observer against the true disturbance, with and without sensor noise."""
+    head = ["case", "sensor noise"] + [f"{m} {d}" for d in DOF for m in ("converge s", "RMS", "max", "outside")]
+    lines = ["### Table 5 (this simulation only): the STA observer against the true lumped disturbance", "",
+             "(RPD; error of d_hat in m/s2 for z, rad/s2 for psi, after the first convergence; convergence: the "
+             "0.5 s mean error within 0.05 for 1 s, from the start and, in brackets, the longest after a push or "
+             "a payload event; outside: share of samples the estimate moved at its maximum rate h K2/2)", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i, sc in enumerate(scenarios, start=1):
+        for noisy, key in ((True, sc), (False, sc + NOISE_FREE)):
+            obs = summary.get(key, {}).get("RPD", {}).get("observer")
+            if not obs:
+                continue
+            row = [f"{i} ({sc})", "yes" if noisy else "no"]
+            for d in DOF:
+                converge = _cell(obs["converge"][d], 2)
+                if obs["events"][d] and obs["events"][d] > 1:
+                    converge += f" ({_cell(obs['converge_events'][d], 2)})"
+                outside = obs["outside"][d]
+                row += [converge, _cell(obs["rms"][d], 3), _cell(obs["max"][d], 3),
+                        "–" if outside is None else f"{100 * outside:.0f} %"]
+            lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def tables_markdown(summary: dict) -> str:
     sc = list(PAPER_SCENARIOS)
     lines = ["# Tables 2-4: this simulation beside the paper's experiments", ""]
@@ -77,6 +106,7 @@ def tables_markdown(summary: dict) -> str:
     lines += [""] + _table("Table 4: RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"), sc[:2], 4,
                            "z in m, psi in deg")
     lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
+    lines += [""] + _observer_table(summary, sc)
     return "\n".join(lines) + "\n"
 
 
@@ -99,12 +129,18 @@ def paper_figures(out: Path) -> list[Path]:
     return written
 
 
-def reproduce(out: str | Path = "results/paper", algorithm: str = "jacobi", fmu_dir=None, progress: bool = True,
+def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel", fmu_dir=None, progress: bool = True,
               stop_time: float | None = None) -> Path:
-    """Run every paper scenario with its laws, then write the figures and ``tables.md``."""
+    """Run every paper scenario with its laws, then write the figures and ``tables.md``. The default is
+    the loop the paper ran: read, compute, send within one sample (Gauss-Seidel, controller first)."""
     out = Path(out)
     for sc in PAPER_SCENARIOS:
         run(sc, out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress, stop_time=stop_time)
+        quiet = load_scenario(sc)
+        quiet.name += NOISE_FREE
+        quiet.parameters.setdefault("plant", {})["noise"] = False
+        run(quiet, laws=["RPD"], out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
+            stop_time=stop_time)
     summary = read_summary(out)
     paper_figures(out)
     tables = out / "tables.md"

@@ -48,19 +48,29 @@ def tracking_figure(title: str, logs: dict[str, np.ndarray], path: str | Path) -
 
 
 def disturbance_figure(logs: dict[str, np.ndarray], path: str | Path, law: str = "RPD") -> Path:
-    """Figure 10: the observer's estimated disturbances for depth (left) and yaw (right), a row per scenario."""
-    fig, ax = plt.subplots(len(logs), 2, figsize=(11, 2.3 * len(logs) + 0.8), sharex=True, squeeze=False)
-    for row, (title, d) in enumerate(logs.items()):
-        ax[row, 0].plot(d["time"], d["controller.d_hat.z"], color=COLORS.get(law), lw=0.9)
-        ax[row, 1].plot(d["time"], d["controller.d_hat.psi"], color=COLORS.get(law), lw=0.9)
-        ax[row, 0].set_ylabel("d_hat z [m/s2]")
-        ax[row, 1].set_ylabel("d_hat psi [rad/s2]")
-        ax[row, 0].set_title(title, fontsize=9, loc="left")
-        for a in ax[row]:
-            a.grid(True, alpha=0.3)
+    """Figure 10 with the truth: per scenario, the observer's estimate over the true lumped disturbance
+    (cosim/observer.py) for depth (left) and yaw (right), and the estimation error below."""
+    rows = 2 * len(logs)
+    fig, ax = plt.subplots(rows, 2, figsize=(11, 1.9 * rows + 0.8), sharex=True, squeeze=False)
+    units = {"z": "m/s2", "psi": "rad/s2"}
+    for i, (title, d) in enumerate(logs.items()):
+        top, bottom = ax[2 * i], ax[2 * i + 1]
+        for col, dof in enumerate(("z", "psi")):
+            truth = f"observer.d.{dof}" in d.dtype.names
+            estimate = d[f"observer.d_hat.{dof}"] if truth else d[f"controller.d_hat.{dof}"]
+            top[col].plot(d["time"], estimate, color=COLORS.get(law), lw=0.8, label="estimate d_hat")
+            if truth:
+                top[col].plot(d["time"], d[f"observer.d.{dof}"], color="k", lw=1.0, ls="--", label="true d")
+                bottom[col].plot(d["time"], d[f"observer.error.{dof}"], color="tab:gray", lw=0.7)
+            top[col].set_ylabel(f"d {dof} [{units[dof]}]")
+            bottom[col].set_ylabel(f"error [{units[dof]}]")
+            for a in (top[col], bottom[col]):
+                a.grid(True, alpha=0.3)
+        top[0].set_title(title, fontsize=9, loc="left")
+    ax[0, 1].legend(loc="best", fontsize=8)
     for a in ax[-1]:
         a.set_xlabel("time [s]")
-    fig.suptitle(f"Estimated disturbances ({law}, STA observer)")
+    fig.suptitle(f"Estimated and true lumped disturbance ({law}, STA observer), and the estimation error")
     fig.tight_layout()
     return _save(fig, path)
 

@@ -64,6 +64,8 @@ VARIABLES = tuple(
     + [
         Variable("observer.scheme", "parameter", 0, None, "STA discretisation: 0=implicit, 1=explicit"),
         Variable("observer.substeps", "parameter", 1, None, "explicit scheme: Euler sub-steps per sample"),
+        Variable("delay", "parameter", 1, None, "samples between a command and its acting, as the host couples: "
+                 "1 = Jacobi (libcosim, ecos, most masters), 0 = Gauss-Seidel with the controller first"),
         Variable("nominal.m", "parameter", DEFAULT_NOMINAL.m, "kg", "nominal mass (50)"),
         Variable("nominal.Ix", "parameter", DEFAULT_NOMINAL.Ix, "kg.m2", "nominal inertia (50)"),
         Variable("nominal.Iy", "parameter", DEFAULT_NOMINAL.Iy, "kg.m2", "nominal inertia (50)"),
@@ -110,7 +112,7 @@ class StaController(TableSlave):
         self.controller = Controller(
             law=LAWS[law], gains=gains, nominal=nominal, observer=observer,
             controlled=tuple(bool(v[f"controlled.{d}"]) for d in DOFS),
-            tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts,
+            tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts, delay=int(v["delay"]),
         )
 
     def step(self, t, h):

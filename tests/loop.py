@@ -23,7 +23,7 @@ def closed_loop(fmus, law, plant=None, controller=None, trajectory=None, steps=8
     # the vehicle starts on the reference's first point (0.2 m depth for the default profile)
     plant = {"eta0.z": 0.2, **(plant or {})}
     with FmuInstance(fmus["AuvPlant"], "plant", plant) as p, \
-            FmuInstance(fmus["StaController"], "ctrl", {"law": law, **(controller or {})}) as c, \
+            FmuInstance(fmus["StaController"], "ctrl", {"law": law, "delay": 0, **(controller or {})}) as c, \
             FmuInstance(fmus["Trajectory"], "ref", trajectory or {}) as r:
         if w is not None:
             p.set([f"w.{f}" for f in FORCES], w)

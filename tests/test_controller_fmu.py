@@ -74,10 +74,10 @@ def d_hat_after_one_sample(i, tau_eta0):
     return -r / Ts if abs(r) <= band else -Ts * (K2 / 2) * math.copysign(1.0, r)
 
 
-def law_output(fmus, law, samples):
+def law_output(fmus, law, samples, delay=0):
     names = [f"eta.{d}" for d in DOFS] + [f"nu.{n}" for n in NU] + REFS
     values = sum((INPUT[k] for k in ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot")), [])
-    with FmuInstance(fmus["StaController"], "c", {"law": LAW[law]}) as c:
+    with FmuInstance(fmus["StaController"], "c", {"law": LAW[law], "delay": delay}) as c:
         c.set(names, values)
         for _ in range(samples):
             c.do_step(Ts)
@@ -102,11 +102,14 @@ def test_bs_matches_equation_38(fmus):
     assert N == pytest.approx(Iz * bs_bracket_by_hand(1), rel=1e-12)
 
 
-def test_rpd_matches_equations_29_30(fmus):
-    (Z, N), _ = law_output(fmus, "RPD", 2)
+@pytest.mark.parametrize("delay", [0, 1])
+def test_rpd_matches_equations_29_30(fmus, delay):
+    """With delay 0 the first command acts over the first interval; with delay 1 nothing does yet (the
+    plant's input starts at 0), and the observer's drift follows."""
+    (Z, N), _ = law_output(fmus, "RPD", 2, delay)
     K_hat = Ts * beta * math.hypot(*edot)  # (30) integrated over the first sample
     for i, got in enumerate((Z, N)):
-        d_hat = d_hat_after_one_sample(i, pd_by_hand(i))
+        d_hat = d_hat_after_one_sample(i, pd_by_hand(i) if delay == 0 else 0.0)
         want = pd_by_hand(i) - mass[i] * d_hat - K_hat * math.copysign(1.0, edot[i])
         assert got == pytest.approx(want, rel=1e-12)
 
@@ -126,7 +129,7 @@ def observer_run(fmus, w_of_t, steps=600):
     """PD on a plant equal to the nominal model with a known external force; returns d and d_hat (z)."""
     names = {"eta": [f"eta.{d}" for d in DOFS], "nu": [f"nu.{n}" for n in NU]}
     with FmuInstance(fmus["AuvPlant"], "p", {**NOMINAL_PLANT, "eta0.z": 1.0}) as p, \
-            FmuInstance(fmus["StaController"], "c", {"law": LAW["PD"]}) as c, \
+            FmuInstance(fmus["StaController"], "c", {"law": LAW["PD"], "delay": 0}) as c, \
             FmuInstance(fmus["Trajectory"], "r", HOLD) as r:
         d, d_hat = [], []
         for k in range(steps):
@@ -239,11 +242,11 @@ def test_scalar_pd_law_equals_the_matrix_form(eta, rest, psi_turns):
        tau=st.lists(st.floats(-100.0, 100.0), min_size=6, max_size=6))
 def test_saturated_force_is_carried_back_to_the_earth_frame_exactly(eta, tau):
     """While saturated, anti-windup and the observer use the earth-frame force that was applied: J^-T tau."""
-    from controller.laws import _earth_from_body
+    from controller.laws import earth_from_body
     from plant.dynamics import J
     from plant.kinematics import rotation_rows
 
-    tau_eta = _earth_from_body(rotation_rows(*eta[3:]), eta[3], eta[4], tau)
+    tau_eta = earth_from_body(rotation_rows(*eta[3:]), eta[3], eta[4], tau)
     np.testing.assert_allclose(J(np.array(eta)).T @ tau_eta, tau, rtol=1e-12, atol=1e-11)
 
 

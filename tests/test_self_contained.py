@@ -107,7 +107,9 @@ print(ours["plant.eta.z"][-1], a["plant.eta.z"][-1], b["plant.eta.z"][-1], again
     assert res.returncode == 0, f"exit {res.returncode}: {res.stderr[-2000:]}"
     values = [float(x) for x in res.stdout.split()]
     print(f"depth at 2 s: ours, libcosim, libcosim again, ours again: {values}")
-    assert len(set(values)) == 1
+    ours, theirs, theirs_again, ours_again = values
+    assert ours == ours_again and theirs == theirs_again  # the same numbers every time in one process
+    assert abs(ours - theirs) < 1e-12  # the two engines agree to round-off (tests/test_interop.py)
 
 
 def test_two_builds_with_different_code_run_side_by_side_each_its_own(fmus, tmp_path):

@@ -284,6 +284,7 @@ def run_one(scenario_text: str, stop_time: float, law: str, sample: int, values:
     the FMUs arrive as data, so a worker needs no file system shared with the client."""
     from ..fmu import materialize
     from ..master import CosimError, run_system
+    from ..observer import analyse
     from ..scenario import build_system, parse_scenario
 
     start = time.perf_counter()
@@ -296,12 +297,14 @@ def run_one(scenario_text: str, stop_time: float, law: str, sample: int, values:
         for target, value in values.items():
             component, _, name = target.partition(".")
             overrides.setdefault(component, {})[name] = value
-        result = run_system(build_system(scenario, law, fmu_dir, overrides=overrides))
+        system = build_system(scenario, law, fmu_dir, overrides=overrides)
+        result = run_system(system)
         if not result.complete:
             row.update(status="failed", error=result.error)
         if len(result.data) > 1:
+            data = analyse(result.data, system)
             for m in metrics:
-                row[m] = compute_metric(result.data, m)
+                row[m] = compute_metric(data, m)
     except (CosimError, ScenarioError, ValueError, OSError) as err:
         row.update(status="failed", error=str(err))
     row["wall_s"] = round(time.perf_counter() - start, 4)

@@ -11,11 +11,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..metrics import unit  # noqa: E402
 from ..plots import COLORS  # noqa: E402
 from ..scenario import dump_scenario, parse_scenario  # noqa: E402
 from .store import Store, write_atomically  # noqa: E402
-
-UNITS = {"rmse.z": "m", "rmse.psi": "deg", "int.z": "N s", "int.psi": "N m s"}
 
 
 def _table(out: Path):
@@ -38,6 +37,7 @@ def summarize(out: str | Path) -> dict:
     spec, rows = _table(out)
     laws, metrics = spec["laws"], spec["metrics"]
     ok = [r for r in rows if r["status"] == "ok"]
+    # a metric a run could not give (an observer that never converged) is NaN: left out of its statistics
     value = {(int(r["sample"]), r["law"]): {m: float(r[m]) for m in metrics} for r in ok}
     targets = [p["target"] for p in spec["parameters"]]
     draws = {int(r["sample"]): {t: r[t] for t in targets} for r in rows}
@@ -47,7 +47,7 @@ def summarize(out: str | Path) -> dict:
     for law in laws:
         result["laws"][law] = {}
         for m in metrics:
-            x = np.array([v[m] for (s, lw), v in value.items() if lw == law])
+            x = np.array([v[m] for (s, lw), v in value.items() if lw == law and np.isfinite(v[m])])
             if x.size:
                 result["laws"][law][m] = {"n": int(x.size), "median": float(np.median(x)),
                                           "p5": float(np.percentile(x, 5)), "p95": float(np.percentile(x, 95)),
@@ -59,13 +59,15 @@ def summarize(out: str | Path) -> dict:
         samples = sorted(s for (s, lw) in value if lw == law and (s, base) in value)
         for m in metrics:
             d = np.array([value[(s, law)][m] - value[(s, base)][m] for s in samples])
+            d = d[np.isfinite(d)]
             if d.size:
                 lo, hi = bootstrap_ci(d)
                 result["paired"][key][m] = {"n": int(d.size), "mean": float(d.mean()), "ci95": [lo, hi],
                                             "better_fraction": float(np.mean(d < 0))}
     first = metrics[0]
     for law in laws:
-        ranked = sorted(((v[first], s) for (s, lw), v in value.items() if lw == law), reverse=True)[:3]
+        ranked = sorted(((v[first], s) for (s, lw), v in value.items() if lw == law and np.isfinite(v[first])),
+                        reverse=True)[:3]
         for score, s in ranked:
             result["worst"].append({"law": law, "sample": s, first: score, "parameters": draws[s]})
     return result
@@ -80,13 +82,13 @@ def figures(out: Path, summary: dict) -> list[Path]:
         return paths
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 4.2), squeeze=False)
     for ax, m in zip(axes[0], metrics):
-        data = [[float(r[m]) for r in ok if r["law"] == law] for law in laws]
+        data = [[float(r[m]) for r in ok if r["law"] == law and np.isfinite(float(r[m]))] for law in laws]
         parts = ax.boxplot(data, showfliers=True, patch_artist=True)
         ax.set_xticks(range(1, len(laws) + 1), laws)
         for patch, law in zip(parts["boxes"], laws):
             patch.set_facecolor(COLORS.get(law, "tab:gray"))
             patch.set_alpha(0.5)
-        ax.set_ylabel(f"{m} [{UNITS.get(m, '')}]")
+        ax.set_ylabel(f"{m} [{unit(m)}]")
         positive = all(x > 0 for series in data for x in series)
         ax.set_yscale("log" if m.startswith("rmse") and positive else "linear")
         ax.grid(True, alpha=0.3)
@@ -110,7 +112,7 @@ def figures(out: Path, summary: dict) -> list[Path]:
             ax.set_xlabel(target)
             ax.set_yscale("log" if all(float(r[m]) > 0 for r in ok) else "linear")
             ax.grid(True, alpha=0.3)
-        axes[0][0].set_ylabel(f"{m} [{UNITS.get(m, '')}]")
+        axes[0][0].set_ylabel(f"{m} [{unit(m)}]")
         axes[0][0].legend()
         fig.tight_layout()
         paths.append(out / "figures" / f"{m.replace('.', '_')}_vs_parameters.png")
@@ -130,7 +132,7 @@ def write_report(out: str | Path) -> Path:
              "| law | metric | n | median | 5th pct | 95th pct | worst |", "|---|---|---|---|---|---|---|"]
     for law, stats in summary["laws"].items():
         for m, s in stats.items():
-            lines.append(f"| {law} | {m} [{UNITS.get(m, '')}] | {s['n']} | {s['median']:.4g} | {s['p5']:.4g} | "
+            lines.append(f"| {law} | {m} [{unit(m)}] | {s['n']} | {s['median']:.4g} | {s['p5']:.4g} | "
                          f"{s['p95']:.4g} | {s['worst']:.4g} |")
     lines += ["", "Paired differences (same draw, same noise), mean with a 95 % bootstrap interval:", "",
               "| difference | metric | n | mean | 95 % CI | share of draws where it is lower |",

@@ -1,0 +1,120 @@
+"""The true lumped disturbance rebuilt from the plant's state, against a disturbance we inject ourselves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.fmu import FmuInstance
+from cosim.observer import BAND, HOLD, controller_values, convergence_times, with_observer_truth
+from cosim.scenario import build_system, load_scenario
+
+DOFS = ("x", "y", "z", "phi", "theta", "psi")
+NU = ("u", "v", "w", "p", "q", "r")
+FORCES = ("X", "Y", "Z", "K", "M", "N")
+REFS = [f"{k}.{d}" for k in ("eta_d", "eta_d_dot", "eta_d_ddot") for d in DOFS]
+M = 28.0
+
+# a vehicle that is exactly the controller's nominal model (50)-(52): no added mass, linear damping only,
+# CG at the origin, CB 2 cm above it, 9 N of net buoyancy
+NOMINAL_PLANT = {
+    "noise": False, "m": M, "g": 9.81, "B": M * 9.81 + 9.0, "Ix": 0.35, "Iy": 0.69, "Iz": 0.65,
+    "Ixy": 0.0, "Ixz": 0.0, "Iyz": 0.0, "xG": 0.0, "yG": 0.0, "zG": 0.0, "xB": 0.0, "yB": 0.0, "zB": -0.02,
+    **{n: 0.0 for n in ("Xudot", "Yvdot", "Zwdot", "Kpdot", "Mqdot", "Nrdot", "Xuu", "Yvv", "Zww", "Kpp", "Mqq",
+                        "Nrr")},
+    "Xu": -30.0, "Yv": -70.0, "Zw": -80.0, "Kp": -1.4, "Mq": -2.5, "Nr": -2.9, "eta0.z": 0.2,
+    **{f"tau_max.{f}": 1000.0 for f in FORCES},
+}
+
+
+def heave_push(t: float) -> float:
+    """5 N, then a 3 N sine at 0.2 Hz, then a step to -4 N, then nothing (N, body frame)."""
+    if t < 20.0:
+        return 5.0
+    if t < 40.0:
+        return 3.0 * math.sin(2.0 * math.pi * 0.2 * t)
+    return -4.0 if t < 60.0 else 0.0
+
+
+def _loop(fmus, steps: int, h: float = 0.05) -> tuple[np.ndarray, list[float]]:
+    """Controller, then plant, then references, each step (the paper's loop), with the push held over
+    each interval; the log has the master's column names."""
+    columns = (["time"] + [f"plant.eta.{d}" for d in DOFS] + [f"plant.nu.{n}" for n in NU]
+               + [f"plant.tau_applied.{f}" for f in FORCES] + [f"controller.d_hat.{d}" for d in DOFS])
+    held = [0.0]
+    sc = load_scenario("s1_nominal")
+    controller = {"law": 2, "delay": 0}
+    with FmuInstance(fmus["AuvPlant"], "plant", NOMINAL_PLANT) as p, \
+            FmuInstance(fmus["StaController"], "ctrl", controller) as c, \
+            FmuInstance(fmus["Trajectory"], "ref") as r:
+        def row(t):
+            return [t, *p.get([f"eta.{d}" for d in DOFS]), *p.get([f"nu.{n}" for n in NU]),
+                    *p.get([f"tau_applied.{f}" for f in FORCES]), *c.get([f"d_hat.{d}" for d in DOFS])]
+
+        rows = [row(0.0)]
+        for k in range(steps):
+            t = k * h
+            c.set([f"eta.{d}" for d in DOFS] + [f"nu.{n}" for n in NU] + REFS,
+                  np.concatenate([p.get([f"eta.{d}" for d in DOFS]), p.get([f"nu.{n}" for n in NU]), r.get(REFS)]))
+            c.do_step(h, t)
+            p.set([f"tau.{f}" for f in FORCES], c.get([f"tau.{f}" for f in FORCES]))
+            w = heave_push(t)
+            p.set(["w.Z"], [w])
+            held.append(w)
+            p.do_step(h, t)
+            r.do_step(h, t)
+            rows.append(row(t + h))
+    data = np.array([tuple(x) for x in rows], dtype=[(n, "f8") for n in columns])
+    system = build_system(sc, "RPD", fmus["AuvPlant"].parent, overrides={"controller": controller})
+    return with_observer_truth(data, controller_values(system), h), held
+
+
+def test_the_true_disturbance_is_the_injected_force_and_the_observer_converges_to_it(fmus):
+    data, held = _loop(fmus, steps=1400)
+    injected = np.array(held) / M  # earth-frame heave, roll and pitch stay zero on this vehicle
+    gap = np.abs(data["observer.d.z"][1:] - injected[1:])
+    others = max(float(np.nanmax(np.abs(data[f"observer.d.{d}"][1:]))) for d in ("x", "y", "phi", "theta", "psi"))
+    print(f"true heave disturbance against the injected force / m over 70 s: median difference "
+          f"{np.median(gap):.1e}, largest {gap.max():.1e} m/s2 (in the interval after a step of the force, where "
+          f"the trapezoid's O(h^2) is largest); largest true disturbance in the other DOF {others:.1e}")
+    assert np.median(gap) < 1e-5 and gap.max() < 5e-4  # against a 0.18 m/s2 force: 0.3 % at worst
+    assert others < 5e-4  # yaw turns: the same O(h^2) of its own motion
+    # the estimate: after each change (t = 0, 20 s, 40 s, 60 s) the 0.5 s mean error is within the band
+    # within a second, and stays within a hundredth of it between changes
+    t, error = data["time"], data["observer.error.z"]
+    for start in (0.0, 20.0, 40.0, 60.0):
+        k = int(round(start / 0.05)) + 1
+        window = error[k: k + int(HOLD / 0.05) * 3]
+        settled = error[k + 20: k + 380] if start < 60 else error[k + 20:]
+        print(f"after {start:4.1f} s: largest error {np.nanmax(np.abs(window)):.3f}, after 1 s "
+              f"{np.nanmax(np.abs(settled)):.2e} m/s2")
+        assert np.nanmax(np.abs(settled)) < 0.01 * BAND["z"] / 0.05
+    times = convergence_times(data, "z")
+    assert times[0] <= 1.0
+    assert len(t) == 1401
+
+
+def test_under_perfect_knowledge_the_error_is_half_the_drift_change(fmus):
+    """Inside the sliding band the implicit step estimates (sigma_k - sigma_k-1)/h - f_k-1; the truth uses
+    the interval's mean drift, so the error is (f_k - f_k-1)/2: small while the depth reference moves,
+    and going to zero while the vehicle holds its depth against the constant push (before 5 s)."""
+    data, _ = _loop(fmus, steps=400)
+    holding, moving = data["observer.error.z"][60:100], data["observer.error.z"][200:399]
+    assert np.all(data["observer.sliding.z"][60:399] == 1.0)
+    print(f"error while sliding: {np.max(np.abs(holding)):.1e} m/s2 holding the depth (3-5 s), "
+          f"{np.max(np.abs(moving)):.1e} m/s2 as the depth reference moves (10-20 s)")
+    assert np.max(np.abs(holding)) < 5e-5 and np.max(np.abs(moving)) < 1e-3
+
+
+@pytest.mark.parametrize("metric", ["rmse", "int", "chatter"])
+def test_summary_metrics_cover_every_controlled_dof(fmus, tmp_path, metric):
+    from cosim.api import run
+
+    entries = run("s4_pushes", laws=["RPD"], out=tmp_path, fmu_dir=fmus["AuvPlant"].parent, stop_time=12.0,
+                  progress=False)
+    entry = entries["RPD"]
+    assert set(entry[metric]) == {"z", "psi"}
+    assert set(entry["observer"]) >= {"converge", "rms", "max", "outside"}
+    assert all(entry["observer"]["outside"][d] is not None for d in ("z", "psi"))
