@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from plant.kinematics import rate_rows, rotation_rows, wrap_angle
 
 from .nominal import NominalModel
-from .observer import StaObserver, sign
+from .observer import DEFAULT_L, StaObserver, levant_gains, sign
 
 LAWS = ("PD", "PID", "RPD", "BS", "RBS")
 BASELINE = {"PD": "PD", "PID": "PID", "RPD": "PD", "BS": "BS", "RBS": "BS"}
@@ -99,8 +99,8 @@ class Controller:
         if not all(x > 0.0 for x in self.limit):
             raise ValueError(f"actuator limits tau_max = {self.tau_max} must all be > 0")
         if self.observer is None:
-            self.observer = StaObserver(K1=(1.5, 1.5, 1.5, 2.0, 2.0, 2.0), K2=(2.2, 2.2, 2.2, 4.4, 4.4, 4.4),
-                                        Gamma=(1.0,) * 6, h=self.Ts)
+            K1, K2 = zip(*map(levant_gains, DEFAULT_L))
+            self.observer = StaObserver(K1=K1, K2=K2, Gamma=(1.0,) * 6, h=self.Ts)
         g = self.gains
         self.Kp, self.Kd, self.Ki = _six(g.Kp), _six(g.Kd), _six(g.Ki)
         self.Lambda, self.Upsilon = _six(g.Lambda), _six(g.Upsilon)

@@ -15,6 +15,16 @@ Two discretisations over one sample h, from t_{k-1} to t_k, with f held at f_{k-
   sub-steps with the measurement interpolated linearly between the two samples.
 
 The measured evidence for the choice lives in ``tests/test_observer_discretisation.py``.
+
+Gains. The paper's Theorem 2 claims K1, K2 > 0 suffice; for the STA they do not. The error dynamics
+are s1' = -K1 |s1|^(1/2) sgn s1 + s2, s2' = -(K2/2) sgn s1 - d', the form of Levant's robust
+differentiator (Levant 1998, Automatica 34(3), eq. 6) with lambda = K1, alpha = K2/2 and |d'| <= L.
+Its sufficient condition for finite-time convergence is
+
+    alpha > L  and  lambda^2 >= 4 L (alpha + L) / (alpha - L),  i.e.  K2/2 > L,  K1^2 >= 4 L (K2/2 + L) / (K2/2 - L).
+
+From a declared bound L per DOF the default gains take alpha = 2 L, for which the smallest lambda the
+condition allows is sqrt(12 L): K2 = 4 L, K1 = sqrt(12 L).
 """
 
 from __future__ import annotations
@@ -22,11 +32,53 @@ from __future__ import annotations
 import math
 
 SCHEMES = ("implicit", "explicit")
+# Declared bounds on |d'| per DOF (m/s3, rad/s3): above the largest measured in the paper's scenarios
+# (0.82 m/s3 in depth and 3.3 rad/s3 in yaw, scenario 4's pushes, README), with 20 % to spare.
+DEFAULT_L = (1.0, 1.0, 1.0, 4.0, 4.0, 4.0)
+
+
+def levant_gains(L: float) -> tuple[float, float]:
+    """(K1, K2) for the bound L: alpha = K2/2 = 2 L and the smallest K1 Levant's condition allows."""
+    return math.sqrt(12.0 * L), 4.0 * L
+
+
+def levant_shortfall(name: str, K1: float, K2: float, L: float) -> str | None:
+    """Why (K1, K2) does not meet Levant's condition for the bound L, and by how much; None if it does."""
+    alpha = 0.5 * K2
+    if not alpha > L:
+        return (f"K2.{name} = {K2:g} is below what the declared L.{name} = {L:g} needs: K2/2 must exceed L, "
+                f"so K2 > {2 * L:g} ({100 * (2 * L / K2 - 1):.0f} % more); convergence is not guaranteed")
+    needed = math.sqrt(4.0 * L * (alpha + L) / (alpha - L))
+    if K1 < needed:
+        return (f"K1.{name} = {K1:g} is below what the declared L.{name} = {L:g} needs with K2 = {K2:g}: "
+                f"K1 >= sqrt(4 L (K2/2 + L) / (K2/2 - L)) = {needed:.4g} ({100 * (needed / K1 - 1):.0f} % more); "
+                "convergence is not guaranteed")
+    return None
 
 
 def sign(x: float) -> float:
     """sgn(x) of a float, 0 at 0 (numpy's sign without the call)."""
     return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
+
+
+def resolve_gains(dofs, L, K1, K2, checked) -> tuple[list[float], list[float], list[str]]:
+    """K1 and K2 per DOF, a 0 replaced by the Levant default for that DOF's L, and for the DOF in
+    ``checked`` why explicit gains miss the condition. Raises ValueError naming a bad parameter."""
+    K1s, K2s, shortfalls = [], [], []
+    for d, bound, k1, k2, check in zip(dofs, L, K1, K2, checked):
+        if not (bound > 0.0 and math.isfinite(bound)):
+            raise ValueError(f"parameter L.{d} = {bound!r} must be > 0 (a bound on the disturbance's rate)")
+        for name, k in (("K1", k1), ("K2", k2)):
+            if not (k >= 0.0 and math.isfinite(k)):
+                raise ValueError(f"parameter {name}.{d} = {k!r} must be > 0, or 0 to derive it from L.{d}")
+        default1, default2 = levant_gains(bound)
+        k1, k2 = k1 or default1, k2 or default2
+        shortfall = levant_shortfall(d, k1, k2, bound) if check else None
+        if shortfall:
+            shortfalls.append(shortfall)
+        K1s.append(k1)
+        K2s.append(k2)
+    return K1s, K2s, shortfalls
 
 
 class StaObserver:

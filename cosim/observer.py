@@ -34,6 +34,7 @@ import numpy as np
 
 from controller.laws import earth_from_body
 from controller.nominal import NominalModel
+from controller.observer import resolve_gains
 from plant.kinematics import rate_rows, rotation_rows
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
@@ -109,7 +110,9 @@ def with_observer_truth(data: np.ndarray, values: dict, h: float) -> np.ndarray:
     d = true_disturbance(data, values, h)
     d_hat = np.full_like(d, math.nan)
     d_hat[:-1] = np.column_stack([data[f"controller.d_hat.{x}"] for x in DOFS])[1:]
-    k2 = np.array([0.5 * float(values[f"K2.{x}"]) for x in DOFS])
+    _, K2, _ = resolve_gains(DOFS, *([float(values[f"{g}.{x}"]) for x in DOFS] for g in ("L", "K1", "K2")),
+                             [False] * 6)
+    k2 = 0.5 * np.array(K2)
     step = np.abs(np.diff(d_hat, axis=0, prepend=math.nan))
     sliding = np.where(np.isnan(step), math.nan, (step < h * k2 * (1.0 - 1e-9)).astype(float))
     columns = {}

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .api import run
 from .plots import disturbance_figure, tracking_figure
 from .results import read_csv, read_summary
@@ -129,6 +131,34 @@ def paper_figures(out: Path) -> list[Path]:
     return written
 
 
+GAIN_FACTORS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0)  # times the declared L behind the default gains
+
+
+def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True) -> Path:
+    """The observer's noise/convergence trade-off: its RMS error against the true disturbance in
+    scenario 4 (RPD) for gains derived from L scaled by GAIN_FACTORS, with and without sensor noise."""
+    from controller.observer import DEFAULT_L, levant_gains
+
+    from .plots import tradeoff_figure
+
+    errors: dict[tuple, list] = {}
+    for noise in (True, False):
+        for factor in GAIN_FACTORS:
+            sc = load_scenario("s4_pushes")
+            sc.name = f"gains_{factor:g}_{'noise' if noise else 'quiet'}"
+            sc.parameters["plant"]["noise"] = noise
+            gains = {}
+            for d, L in zip(("z", "psi"), (DEFAULT_L[2], DEFAULT_L[5])):
+                gains[f"K1.{d}"], gains[f"K2.{d}"] = levant_gains(L * factor)
+            sc.parameters.setdefault("controller", {}).update(gains)
+            entry = run(sc, laws=["RPD"], out=out / "gain_tradeoff", algorithm=algorithm, fmu_dir=fmu_dir,
+                        progress=progress)["RPD"]
+            for d in DOF:
+                errors.setdefault((d, noise), []).append((gains[f"K2.{d}"], entry["observer"]["rms"][d]))
+    return tradeoff_figure(errors, 4.0 * np.array((DEFAULT_L[2], DEFAULT_L[5])),
+                           out / "figures" / "observer_gain_tradeoff.png")
+
+
 def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel", fmu_dir=None, progress: bool = True,
               stop_time: float | None = None) -> Path:
     """Run every paper scenario with its laws, then write the figures and ``tables.md``. The default is
@@ -141,6 +171,7 @@ def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel"
         quiet.parameters.setdefault("plant", {})["noise"] = False
         run(quiet, laws=["RPD"], out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
             stop_time=stop_time)
+    gain_tradeoff(out, algorithm, fmu_dir, progress)
     summary = read_summary(out)
     paper_figures(out)
     tables = out / "tables.md"

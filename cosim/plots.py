@@ -75,6 +75,29 @@ def disturbance_figure(logs: dict[str, np.ndarray], path: str | Path, law: str =
     return _save(fig, path)
 
 
+def tradeoff_figure(errors: dict, defaults, path: str | Path) -> Path:
+    """RMS estimation error against K2, depth and yaw, with and without sensor noise; defaults marked.
+    ``errors`` maps (dof, noisy) to [(K2, RMS error)]."""
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    units = {"z": "m/s2", "psi": "rad/s2"}
+    for a, dof, default in zip(ax, ("z", "psi"), defaults):
+        for noisy, style in ((True, {"color": "tab:red", "label": "with sensor noise"}),
+                             (False, {"color": "k", "ls": "--", "label": "without"})):
+            points = [(k, e) for k, e in errors.get((dof, noisy), []) if e is not None]
+            if points:
+                a.plot(*zip(*points), marker="o", **style)
+        a.axvline(default, color="tab:gray", lw=0.8, ls=":", label=f"default K2 = {default:g}")
+        a.set_xscale("log")
+        a.set_yscale("log")
+        a.set_xlabel(f"K2.{dof} (K1 = sqrt(3 K2), Levant's least for K2/2 = 2 L)")
+        a.set_ylabel(f"RMS error of d_hat {dof} [{units[dof]}]")
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle("The observer's trade-off: convergence against noise (scenario 4, RPD, after convergence)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_results(results: str | Path, out: str | Path | None = None) -> list[Path]:
     """A tracking figure per scenario folder of a results directory, and the disturbance estimates."""
     results = Path(results)

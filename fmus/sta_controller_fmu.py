@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from controller.laws import LAWS, Controller, Gains
 from controller.nominal import NominalModel
-from controller.observer import SCHEMES, StaObserver
+from controller.observer import DEFAULT_L, SCHEMES, StaObserver, resolve_gains
 from fmus.fmi import TableSlave, Variable, vector
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
@@ -58,8 +60,10 @@ VARIABLES = tuple(
         Variable("beta_BS", "parameter", DEFAULT_GAINS.beta_BS, None, "RBS adaptive rate: K_hat_dot = beta_BS ||e2||"),
         Variable("K_hat0", "parameter", DEFAULT_GAINS.K_hat0, None, "initial adaptive gain"),
     ]
-    + vector(names("K1"), "parameter", NONE, "STA observer gain K1", DEFAULT_OBSERVER.K1)
-    + vector(names("K2"), "parameter", NONE, "STA observer gain K2", DEFAULT_OBSERVER.K2)
+    + vector(names("L"), "parameter", ["m/s3"] * 3 + ["rad/s3"] * 3,
+             "declared bound on the disturbance's rate |d'|, from which K1 and K2 default", DEFAULT_L)
+    + vector(names("K1"), "parameter", NONE, "STA observer gain K1 (0: sqrt(12 L), Levant 1998)", [0.0] * 6)
+    + vector(names("K2"), "parameter", NONE, "STA observer gain K2 (0: 4 L, Levant 1998)", [0.0] * 6)
     + vector(names("Gamma"), "parameter", ["1/s"] * 6, "observer sigma = z2 + Gamma z1", DEFAULT_OBSERVER.Gamma)
     + [
         Variable("observer.scheme", "parameter", 0, None, "STA discretisation: 0=implicit, 1=explicit"),
@@ -107,12 +111,16 @@ class StaController(TableSlave):
         nominal = NominalModel(m=v["nominal.m"], Ix=v["nominal.Ix"], Iy=v["nominal.Iy"], Iz=v["nominal.Iz"],
                                d=tuple(self.get(names("nominal.d", FORCES))), W=v["nominal.W"],
                                B=v["nominal.B"], zB=v["nominal.zB"])
-        observer = StaObserver(self.get(names("K1")), self.get(names("K2")), self.get(names("Gamma")), h=Ts,
+        controlled = tuple(bool(v[f"controlled.{d}"]) for d in DOFS)
+        K1s, K2s, shortfalls = resolve_gains(DOFS, self.get(names("L")), self.get(names("K1")),
+                                             self.get(names("K2")), controlled)
+        for text in shortfalls:
+            self.log(f"{self.modelName} '{self.instance_name}': {text}", Fmi2Status.warning)
+        observer = StaObserver(K1s, K2s, self.get(names("Gamma")), h=Ts,
                                scheme=SCHEMES[scheme], substeps=int(v["observer.substeps"]))
         self.controller = Controller(
             law=LAWS[law], gains=gains, nominal=nominal, observer=observer,
-            controlled=tuple(bool(v[f"controlled.{d}"]) for d in DOFS),
-            tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts, delay=int(v["delay"]),
+            controlled=controlled, tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts, delay=int(v["delay"]),
         )
 
     def step(self, t, h):

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from controller.laws import Controller, Gains
 from controller.nominal import NominalModel
+from controller.observer import DEFAULT_L, levant_gains
 from cosim.fmu import FmuError, FmuInstance
 
 from .conftest import simulate
@@ -67,7 +68,7 @@ def bs_bracket_by_hand(i):
 
 def d_hat_after_one_sample(i, tau_eta0):
     """One implicit STA step with the same measurement twice: r = h f0 (sigma_hat0 = sigma0, d_hat0 = 0)."""
-    K2 = (2.2, 4.4)[i]
+    K2 = levant_gains(DEFAULT_L[(2, 5)[i]])[1]  # the default: 4 L
     F = -(damp[i] * vel[i] + grav[i]) / mass[i]
     r = Ts * (F + 1.0 * vel[i] + tau_eta0 / mass[i])
     band = Ts * Ts * K2 / 2
@@ -292,7 +293,8 @@ def test_disturbance_pulses_are_smooth_and_placed(fmus):
 # -- bad input -------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "params, needle",
-    [({"K1.z": 0.0}, "K1"), ({"K2.psi": -1.0}, "K2"), ({"Gamma.z": 0.0}, "Gamma"), ({"Kp.z": 0.0}, "Kp.z"),
+    [({"K1.z": -1.0}, "K1.z"), ({"K2.psi": -1.0}, "K2.psi"), ({"L.z": 0.0}, "L.z"), ({"Gamma.z": 0.0}, "Gamma"),
+     ({"Kp.z": 0.0}, "Kp.z"),
      ({"Kd.psi": -2.0}, "Kd.psi"), ({"law": 7}, "law = 7"), ({"Ts": 0.0}, "Ts"), ({"observer.scheme": 5}, "scheme"),
      ({"nominal.m": -28.0}, "nominal.m"), ({"law": 3, "Upsilon.z": 0.0}, "Upsilon.z")],
 )
