@@ -96,6 +96,19 @@ def cmd_campaign(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from .studies.tune import load_tuning, run_tuning
+
+    tuning = load_tuning(args.file, trials=args.trials)
+    out = Path(args.out or Path("results") / "tuning" / tuning.name)
+    report = run_tuning(tuning, out, fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler,
+                        serial=args.serial, progress=not args.quiet)
+    print(report.read_text())
+    print(f"front in {out / 'pareto.csv'}, figure {out / 'pareto.png'}, scenarios in {out / 'front'}, "
+          f"choice {out / 'best.toml'}")
+    return 0
+
+
 def cmd_export(args) -> int:
     from .api import ensure_fmus
     from .scenario import build_system, load_scenario, write_system
@@ -156,6 +169,16 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--restart", action="store_true", help="discard the results in --out of a different campaign")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=cmd_campaign)
+    t = sub.add_parser("tune", help="robust gain search over a campaign's uncertainty (resumable)")
+    t.add_argument("file", help="tuning TOML file (see examples/tune.toml)")
+    t.add_argument("--trials", type=int, default=None, help="override the file's trial budget")
+    t.add_argument("--workers", type=int, default=None, help="local Dask workers (default: one per core)")
+    t.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    t.add_argument("--serial", action="store_true", help="run in this process (debugging)")
+    t.add_argument("--out", default=None, help="output folder (default results/tuning/<name>)")
+    t.add_argument("--fmus", default=None)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_tune)
     e = sub.add_parser("export", help="write a scenario's system for other tools (.ssd, or .ssp with the FMUs)")
     e.add_argument("--scenario", default="s1_nominal")
     e.add_argument("--law", default="RPD")

@@ -98,6 +98,26 @@ def tradeoff_figure(errors: dict, defaults, path: str | Path) -> Path:
     return _save(fig, path)
 
 
+def pareto_figure(points, front, defaults, names, units, path: str | Path) -> Path:
+    """Every trial, the Pareto front and the defaults, for each pair of objectives."""
+    pairs = [(i, j) for i in range(len(names)) for j in range(i + 1, len(names))] or [(0, 0)]
+    fig, ax = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 4.0), squeeze=False)
+    for a, (i, j) in zip(ax[0], pairs):
+        finite = [p for p in points if np.all(np.isfinite(p))]
+        if finite:
+            a.scatter([p[i] for p in finite], [p[j] for p in finite], s=14, color="tab:gray", alpha=0.6,
+                      label="trials")
+        a.scatter([p[i] for p in front], [p[j] for p in front], s=30, color="tab:red", label="Pareto front")
+        a.scatter([defaults[i]], [defaults[j]], s=160, marker="*", color="k", label="hand-picked defaults")
+        a.set_xlabel(f"{names[i]} [{units[i]}]")
+        a.set_ylabel(f"{names[j]} [{units[j]}]")
+        a.grid(True, alpha=0.3)
+    ax[0][0].legend(fontsize=8)
+    fig.suptitle("Robust tuning: objectives over the tuning draws (lower is better)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_results(results: str | Path, out: str | Path | None = None) -> list[Path]:
     """A tracking figure per scenario folder of a results directory, and the disturbance estimates."""
     results = Path(results)

@@ -369,15 +369,12 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
             bar.tick(row)
 
         scenario_text = dump_scenario(campaign.scenario)
-        fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
         args = [(scenario_text, float(campaign.scenario.stop_time), law, i, draws[i], campaign.metrics)
                 for i, law in todo]
         try:
-            if serial:
-                for a in args:
-                    record(run_one(*a, fmus))
-            elif args:
-                _run_on_dask(args, fmus, record, workers, scheduler)
+            if args:
+                with Pool(fmu_dir, workers, scheduler, serial) as pool:
+                    pool.run(args, record)
         except KeyboardInterrupt:
             print(f"\n[campaign] interrupted: {bar.done} new runs are in {store.path}; rerun the same command to "
                   "go on", file=sys.stderr)
@@ -389,33 +386,58 @@ def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None
     return results
 
 
-def _run_on_dask(args, fmus, record, workers, scheduler) -> None:
-    import dask
-    from distributed import Client, LocalCluster, as_completed
+class Pool:
+    """Where run_one tasks run: in this process (``serial``), on a local Dask cluster, or on the one at
+    ``scheduler``; the FMUs are sent to every worker once, and the cluster serves every batch."""
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1, "distributed.worker.daemon": False}):
-        if scheduler:
+    def __init__(self, fmu_dir, workers: int | None = None, scheduler: str | None = None, serial: bool = False):
+        self.fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+        self.workers, self.scheduler, self.serial = workers, scheduler, serial
+        self.client = self.cluster = self.shared = None
+
+    def __enter__(self) -> Pool:
+        if self.serial:
+            return self
+        import dask
+        from distributed import Client, LocalCluster
+
+        self._config = dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                                        "distributed.worker.daemon": False})
+        self._config.__enter__()
+        if self.scheduler:
             try:
-                client = Client(scheduler, timeout="5s")
+                self.client = Client(self.scheduler, timeout="5s")
             except (OSError, TimeoutError) as err:
-                raise CampaignError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
-            cluster = None
+                self._config.__exit__(None, None, None)
+                raise CampaignError(f"cannot reach the Dask scheduler at {self.scheduler}: {err}") from None
         else:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
-            client = Client(cluster)
-        try:
-            [shared] = client.scatter([fmus], broadcast=True)  # sent to every worker once
-            futures = {client.submit(run_one, *a, shared, pure=False): a for a in args}
-            for future in as_completed(futures):
-                try:
-                    row = future.result()
-                except Exception as err:  # the worker died (a crashed FMU) or the task could not run
-                    _, _, law, sample, values, _ = futures[future]
-                    row = {"sample": sample, "law": law, "status": "failed", "wall_s": "",
-                           "error": f"{type(err).__name__}: {err}", **values}
-                record(row)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            self.cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                        processes=True, dashboard_address=None, silence_logs=40)
+            self.client = Client(self.cluster)
+        [self.shared] = self.client.scatter([self.fmus], broadcast=True)  # sent to every worker once
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+            self._config.__exit__(None, None, None)
+
+    def run(self, args, record) -> None:
+        """Run every task (run_one's arguments but the FMUs) and ``record`` each row as it finishes."""
+        if self.serial:
+            for a in args:
+                record(run_one(*a, self.fmus))
+            return
+        from distributed import as_completed
+
+        futures = {self.client.submit(run_one, *a, self.shared, pure=False): a for a in args}
+        for future in as_completed(futures):
+            try:
+                row = future.result()
+            except Exception as err:  # the worker died (a crashed FMU) or the task could not run
+                _, _, law, sample, values, _ = futures[future]
+                row = {"sample": sample, "law": law, "status": "failed", "wall_s": "",
+                       "error": f"{type(err).__name__}: {err}", **values}
+            record(row)

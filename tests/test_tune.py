@@ -1,0 +1,137 @@
+"""Robust tuning end to end through the real FMUs: the front, its scenario files, resuming, bad files."""
+
+from __future__ import annotations
+
+import csv
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cosim.studies.tune import dominates
+
+from .hosts import ROOT
+
+TUNE = """
+name = "tiny"
+campaign = "c.toml"
+law = "RPD"
+draws = 3
+held_out = 1
+stop_time = 2.0
+trials = 3
+seed = 4
+
+[gains]
+"K2.z" = [0.5, 16.0]
+"Kp.z" = [40.0, 200.0]
+
+[[objectives]]
+metric = "rmse.z"
+statistic = "p95"
+
+[[objectives]]
+metric = "chatter.z"
+statistic = "median"
+"""
+
+CAMPAIGN = """
+name = "c"
+scenario = "s1_nominal"
+laws = ["RPD"]
+samples = 4
+method = "sobol"
+seed = 1
+metrics = ["rmse.z"]
+
+[parameters."plant.floater.B"]
+distribution = "uniform"
+low = 0.0
+high = 18.0
+"""
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(fmus):
+    return next(iter(fmus.values())).parent
+
+
+def files(tmp_path, tune=TUNE) -> Path:
+    (tmp_path / "c.toml").write_text(CAMPAIGN)
+    (tmp_path / "t.toml").write_text(tune)
+    return tmp_path / "t.toml"
+
+
+def cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, **kw)
+
+
+def complete_trials(out: Path) -> list[tuple]:
+    path = out / "study.db"
+    if not path.exists():
+        return []
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5) as db:
+        try:
+            return db.execute("SELECT number, datetime_complete FROM trials WHERE state = 'COMPLETE' "
+                              "ORDER BY number").fetchall()
+        except sqlite3.OperationalError:
+            return []
+
+
+def test_a_tiny_tuning_gives_a_non_dominated_front_whose_scenarios_run(fmu_dir, tmp_path):
+    out = tmp_path / "out"
+    res = cli("tune", files(tmp_path), "--serial", "--out", out, "--fmus", fmu_dir)
+    assert res.returncode == 0, res.stderr
+    with open(out / "pareto.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert table[0]["point"] == "defaults" and len(table) >= 2
+    tune_cols = [c for c in table[0] if c.startswith("tune ")]
+    front = [tuple(float(r[c]) for c in tune_cols) for r in table[1:]]
+    assert not any(dominates(a, b) for a in front for b in front)
+    for point in sorted((out / "front").glob("*.toml")) + [out / "best.toml"]:
+        ran = cli("run", "--scenario", point, "--stop", "1", "--quiet", "--out", tmp_path / "runs", "--fmus", fmu_dir)
+        assert ran.returncode == 0, ran.stderr
+    assert (out / "pareto.png").exists() and "held-out" in (out / "report.md").read_text()
+    print((out / "report.md").read_text())
+
+
+def test_an_interrupted_tuning_keeps_its_trials_and_continues_to_the_budget(fmu_dir, tmp_path):
+    spec = files(tmp_path, TUNE.replace("trials = 3", "trials = 5").replace("stop_time = 2.0", "stop_time = 6.0"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "cosim.cli", "tune", str(spec), "--serial", "--out", str(out), "--fmus",
+           str(fmu_dir), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(complete_trials(out)) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    kept = complete_trials(out)
+    assert 2 <= len(kept) < 5
+    res = subprocess.run(cmd[:-1], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert f"{len(kept)} trials kept" in res.stderr and f"{5 - len(kept)} to run" in res.stderr
+    final = complete_trials(out)
+    assert len(final) == 5 and all(t in final for t in kept)  # the same trials, finished at the same times
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (('"Kp.z" = [40.0, 200.0]', '"Kq.z" = [40.0, 200.0]'), "gains.Kq.z: not a Real parameter"),
+    (('"Kp.z" = [40.0, 200.0]', '"Kp.z" = [0.0, 200.0]'), "gains.Kp.z = [0.0, 200.0]: Kp.z must stay > 0"),
+    (('"Kp.z" = [40.0, 200.0]', '"Kp.z" = [200.0, 40.0]'), "low must be below high"),
+    (("seed = 4", "seed = 4\nobjectives = []"), "objectives must be a non-empty list"),
+    (('statistic = "p95"', 'statistic = "p99"'), "objectives[0].statistic = 'p99'"),
+])
+def test_a_bad_tuning_file_is_exit_2_naming_the_field(fmu_dir, tmp_path, edit, needle):
+    text = TUNE.replace(*edit)
+    if "objectives = []" in text:
+        text = text[: text.index("[[objectives]]")]
+    res = cli("tune", files(tmp_path, text), "--serial", "--out", tmp_path / "out", "--fmus", fmu_dir)
+    print(res.stderr.strip())
+    assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr
