@@ -96,9 +96,26 @@ def _observer_table(summary: dict, scenarios) -> list[str]:
     return lines
 
 
+def agreement(summary: dict) -> tuple[list[str], list[str]]:
+    """The RMSE entries of Tables 2 and 4 within a factor of 3 of the paper's, and those outside."""
+    inside, outside = [], []
+    for sc, laws in PAPER_RMSE.items():
+        for law, values in laws.items():
+            for j, d in enumerate(DOF):
+                ours = summary.get(sc, {}).get(law, {}).get("rmse", {}).get(d)
+                if ours is None:
+                    continue
+                ratio = ours / values[j]
+                (inside if 1 / 3 <= ratio <= 3 else outside).append(f"{sc} {law} {d} ({ratio:.2g}x)")
+    return inside, outside
+
+
 def tables_markdown(summary: dict) -> str:
     sc = list(PAPER_SCENARIOS)
-    lines = ["# Tables 2-4: this simulation beside the paper's experiments", ""]
+    inside, outside = agreement(summary)
+    lines = ["# Tables 2-5: this simulation beside the paper's experiments", "",
+             f"{len(inside)} of {len(inside) + len(outside)} RMSE entries of Tables 2 and 4 are within a factor of 3 "
+             f"of the paper's; outside: {', '.join(outside) or 'none'}.", ""]
     lines += _table("Table 2: RMSE, PD, PID and RPD", "rmse", PAPER_RMSE, summary, ("PD", "PID", "RPD"), sc, 4,
                     "z in m, psi in deg")
     lines += _orderings("rmse", PAPER_RMSE, summary, [("RPD", "PD"), ("RPD", "PID")], sc)
