@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import math
 import operator
+import signal
+import threading
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,7 +106,9 @@ def run_system(
 
     try:
         start = time.perf_counter()
-        result = _loop(system, instances, algorithm, h, t0, steps, progress, timings if time_calls else None)
+        with _deferred_interrupt() as interrupted:
+            result = _loop(system, instances, algorithm, h, t0, steps, progress, timings if time_calls else None,
+                           interrupted)
         if timings is not None:
             timings["loop"] = time.perf_counter() - start
         return result
@@ -125,7 +130,28 @@ def _timed(call, key: str, timings: dict):
     return timed
 
 
-def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Result:
+@contextmanager
+def _deferred_interrupt():
+    """Ctrl-C during a run is taken between steps, not inside an FMU: there, our FMUs' Python would catch
+    it as a failure of the call (nothing may cross FMI) and the interrupt would be lost."""
+    flag = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag[0] = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if flag[0]:
+        raise KeyboardInterrupt
+
+
+def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interrupted=(False,)) -> Result:
     order = [c.name for c in system.components]
     out_names = {n: instances[n].names("output") for n in order}
     columns = [f"{n}.{v}" for n in order for v in out_names[n]]
@@ -186,6 +212,8 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings) -> Resu
                     row[span[n]] = read[n]()
             if progress is not None:
                 progress(times[k + 1], times[-1])
+            if interrupted[0]:
+                raise KeyboardInterrupt
     except FmuError as err:
         error = str(err)
     table = np.array(rows) if rows else np.empty((0, len(columns)))

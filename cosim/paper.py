@@ -69,6 +69,7 @@ def _orderings(metric, paper, ours, pairs, scenarios):
 
 
 NOISE_FREE = "_noise_free"  # suffix of the paper scenarios rerun with RPD and the sensors' noise off
+REALISTIC = {"sensors": 1, "thrusters": 1}  # Leonard's sensor chain and thrusters (plant/sensors.py, thrusters.py)
 
 
 def _observer_table(summary: dict, scenarios) -> list[str]:
@@ -110,7 +111,22 @@ def agreement(summary: dict) -> tuple[list[str], list[str]]:
     return inside, outside
 
 
-def tables_markdown(summary: dict) -> str:
+def _rmse_tables(summary: dict, setting: str) -> list[str]:
+    """Tables 2 and 4 (RMSE) with their orderings, and how many entries are within a factor of 3."""
+    sc = list(PAPER_SCENARIOS)
+    inside, outside = agreement(summary)
+    lines = [f"{setting}: {len(inside)} of {len(inside) + len(outside)} RMSE entries of Tables 2 and 4 are within "
+             f"a factor of 3 of the paper's; outside: {', '.join(outside) or 'none'}.", ""]
+    lines += _table(f"Table 2 ({setting}): RMSE, PD, PID and RPD", "rmse", PAPER_RMSE, summary, ("PD", "PID", "RPD"),
+                    sc, 4, "z in m, psi in deg")
+    lines += _orderings("rmse", PAPER_RMSE, summary, [("RPD", "PD"), ("RPD", "PID")], sc)
+    lines += [""] + _table(f"Table 4 ({setting}): RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"),
+                           sc[:2], 4, "z in m, psi in deg")
+    lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
+    return lines + [""]
+
+
+def tables_markdown(summary: dict, realistic: dict | None = None) -> str:
     sc = list(PAPER_SCENARIOS)
     inside, outside = agreement(summary)
     lines = ["# Tables 2-5: this simulation beside the paper's experiments", "",
@@ -126,6 +142,9 @@ def tables_markdown(summary: dict) -> str:
                            "z in m, psi in deg")
     lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
     lines += [""] + _observer_table(summary, sc)
+    if realistic:
+        lines += ["", "## Leonard's sensor chain and thrusters (plant sensors = 1, thrusters = 1)", ""]
+        lines += _rmse_tables(realistic, "sensor chain and thrusters")
     return "\n".join(lines) + "\n"
 
 
@@ -188,10 +207,14 @@ def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel"
         quiet.parameters.setdefault("plant", {})["noise"] = False
         run(quiet, laws=["RPD"], out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
             stop_time=stop_time)
+        real = load_scenario(sc)
+        real.parameters.setdefault("plant", {}).update(REALISTIC)
+        run(real, out=out / "realistic", algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
+            stop_time=stop_time)
     gain_tradeoff(out, algorithm, fmu_dir, progress)
     summary = read_summary(out)
     paper_figures(out)
     tables = out / "tables.md"
-    tables.write_text(tables_markdown(summary))
+    tables.write_text(tables_markdown(summary, read_summary(out / "realistic")))
     (out / "paper_values.json").write_text(json.dumps({"rmse": PAPER_RMSE, "int": PAPER_INT}, indent=2) + "\n")
     return tables

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from fmus.fmi import TableSlave, Variable, vector
-from plant.auv import DOF_FORCES, ETA, NU, Auv, Payload, ScenarioPhysics, Sensors
-from plant.parameters import VEHICLE_PARAMETERS, Vehicle, parameter_set
+from plant.auv import DOF_FORCES, ETA, NU, Auv, Payload, ScenarioPhysics
+from plant.parameters import VEHICLE_PARAMETERS, Vehicle, parameter_set, thruster_geometry
+from plant.sensors import Sensors
+from plant.thrusters import Thrusters
 
 DEFAULTS = parameter_set("leonard")
+GEOMETRY = thruster_geometry("leonard")
 FORCE_UNITS = ["N"] * 3 + ["N.m"] * 3
 ETA_UNITS = ["m"] * 3 + ["rad"] * 3
 NU_UNITS = ["m/s"] * 3 + ["rad/s"] * 3
@@ -20,6 +23,9 @@ OUT_TAU = [f"tau_applied.{d}" for d in DOF_FORCES]
 ETA0 = [f"eta0.{n}" for n in ETA]
 NU0 = [f"nu0.{n}" for n in NU]
 SIGMA = [f"sigma.{n}" for n in ETA + NU]
+RESOLUTION = [f"resolution.{n}" for n in ETA + NU]
+BIAS = [f"bias.{n}" for n in ETA + NU]
+THRUSTER = ("thruster.forward", "thruster.reverse", "thruster.deadband", "thruster.tau")
 TAU_MAX = [f"tau_max.{d}" for d in DOF_FORCES]
 EXTRA_DAMPING = [f"extra_damping.{d}" for d in DOF_FORCES]
 PAYLOAD_R = ["payload.x", "payload.y", "payload.z"]
@@ -44,10 +50,25 @@ VARIABLES = tuple(
     + vector(NU0, "parameter", NU_UNITS, "initial body velocity")
     + vector(TAU_MAX, "parameter", FORCE_UNITS, "actuator limit |tau| <=", [DEFAULTS[n] for n in TAU_MAX])
     + vector(SIGMA, "parameter", ETA_UNITS + NU_UNITS, "sensor noise std", [DEFAULTS[n] for n in SIGMA])
+    + vector(RESOLUTION, "parameter", ETA_UNITS + NU_UNITS, "sensor chain: output step (0: none)",
+             [DEFAULTS[n] for n in RESOLUTION])
+    + vector(BIAS, "parameter", ETA_UNITS + NU_UNITS, "sensor chain: constant bias", [DEFAULTS[n] for n in BIAS])
     + [
         Variable("noise", "parameter", True, None, "add sensor noise to y.* (false: y.* = true state)"),
         Variable("seed", "parameter", 0, None, "sensor noise seed"),
         Variable("h", "parameter", 0.01, "s", "internal RK4 step (equal sub-steps no longer than h)", min=0.0),
+        Variable("sensors", "parameter", 0, None, "0 = ideal (white noise sigma.* on every channel), 1 = Leonard's "
+                 "chain: no x, y, u, v (no DVL), quantised depth, heave from its filtered difference, "
+                 "attitude and rates with noise, bias and quantisation"),
+        Variable("heave.tau", "parameter", DEFAULTS["heave.tau"], "s", "sensor chain: heave filter time constant"),
+        Variable("thrusters", "parameter", 0, None, "0 = the command applied as given within tau_max.*, 1 = "
+                 "Leonard's six BTD150 thrusters: allocation, dead band, quantisation, limits, lag"),
+        Variable("thruster.forward", "parameter", DEFAULTS["thruster.forward"], "N", "thruster forward limit"),
+        Variable("thruster.reverse", "parameter", DEFAULTS["thruster.reverse"], "N", "thruster reverse limit"),
+        Variable("thruster.deadband", "parameter", DEFAULTS["thruster.deadband"], "N", "thruster dead band"),
+        Variable("thruster.tau", "parameter", DEFAULTS["thruster.tau"], "s", "thruster time constant"),
+        Variable("thruster.levels", "parameter", int(DEFAULTS["thruster.levels"]), None,
+                 "driver command levels per direction"),
         Variable("floater.B", "parameter", 0.0, "N", "extra net buoyancy of a floater, at the CB"),
     ]
     + vector(EXTRA_DAMPING, "parameter", [None] * 6, "relative damping increase (0.9 = +90 %)")
@@ -84,21 +105,41 @@ class AuvPlant(TableSlave):
                 L=v["rope.L"], floor_z=v["floor.z"], rho_water=v["rho_water"],
             ),
             tau_max=tuple(self.get(TAU_MAX)),
+            thrusters=self._thrusters(),
         )
-        sensors = Sensors(sigma=tuple(self.get(SIGMA)), enabled=bool(v["noise"]), seed=int(v["seed"]))
+        chain = _choice(v, "sensors")
+        noise = bool(v["noise"])
+        sensors = Sensors(sigma=tuple(self.get(SIGMA)) if noise else (0.0,) * 12, enabled=noise or chain,
+                          seed=int(v["seed"]),
+                          chain=chain, resolution=tuple(self.get(RESOLUTION)), bias=tuple(self.get(BIAS)),
+                          heave_tau=float(v["heave.tau"]))
         self.auv = Auv(vehicle, physics, sensors, self.get(ETA0), self.get(NU0), h=float(v["h"]))
         self._publish()
 
+    def _thrusters(self) -> Thrusters | None:
+        if not _choice(self.v, "thrusters"):
+            return None
+        forward, reverse, deadband, tau = self.get(THRUSTER)
+        return Thrusters(*GEOMETRY, forward=forward, reverse=reverse, deadband=deadband, tau=tau,
+                         levels=int(self.v["thruster.levels"]))
+
     def step(self, t, h):
         self.auv.step(h, self.get(TAU), self.get(W))
-        self._publish()
+        self._publish(h)
 
-    def _publish(self):
+    def _publish(self, dt=None):
         auv = self.auv
         self.put(OUT_ETA, auv.x[:6])
         self.put(OUT_NU, auv.x[6:])
-        self.put(OUT_Y, auv.measure())
+        self.put(OUT_Y, auv.measure(dt))
         self.put(OUT_TAU, auv.tau_applied)
         depth = auv.payload_depth(auv.x[:6])
         self.v["payload.depth"] = depth
         self.v["rope.T"] = auv.rope_tension(depth)
+
+
+def _choice(values: dict, name: str) -> bool:
+    """An Integer option that is 0 or 1."""
+    if values[name] not in (0, 1):
+        raise ValueError(f"parameter {name} = {values[name]!r} must be 0 or 1")
+    return values[name] == 1

@@ -156,7 +156,7 @@ class TableSlave(Fmi2Slave):
             if not math.isfinite(start_time):
                 raise CallRefused(f"start time {start_time!r} is not finite")
             self.start_time = float(start_time)
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("setupExperiment", err)
 
     def enter_initialization_mode(self):
@@ -164,7 +164,7 @@ class TableSlave(Fmi2Slave):
             if self.phase != "instantiated":
                 raise CallRefused(f"enterInitializationMode called twice (the instance is in {self.phase})")
             self.phase = "initialization"
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("enterInitializationMode", err)
 
     def exit_initialization_mode(self):
@@ -174,7 +174,7 @@ class TableSlave(Fmi2Slave):
                                   f"in {self.phase})")
             self.phase = "stepping"
             self.initialize()
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self.failure = f"exitInitializationMode: {err}"
             self._refuse("exitInitializationMode", err)
 
@@ -192,7 +192,7 @@ class TableSlave(Fmi2Slave):
             return True
         except CallRefused as err:
             self._refuse("doStep", err)
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self.failure = f"doStep at t = {current_time:.4f} s: {err}"
             self._refuse(f"doStep at t = {current_time:.4f} s", err)
         return False
@@ -219,7 +219,7 @@ class TableSlave(Fmi2Slave):
         try:
             v = self.v
             return [cast(v[n]) for n in self._lookup(self._names[kind], kind, vrs)]
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse(call, err)
             return [missing] * len(vrs)
 
@@ -228,7 +228,7 @@ class TableSlave(Fmi2Slave):
         try:
             table = self._inputs[kind] if self.phase in ("stepping", "terminated") else self._names[kind]
             self.v.update(zip(self._lookup(table, kind, vrs), values))
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse(call, err)
 
     def get_real(self, vrs):
@@ -261,7 +261,7 @@ class TableSlave(Fmi2Slave):
     def _get_fmu_state(self):
         try:
             return pickle.dumps({a: getattr(self, a, None) for a in ("v", "failure", "phase") + self.STATE})
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("getFMUstate", err)
             return b""
 
@@ -274,7 +274,7 @@ class TableSlave(Fmi2Slave):
                 raise CallRefused("not a state of this FMU")
             for name, value in restored.items():
                 setattr(self, name, value)
-        except Exception as err:
+        except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("setFMUstate", err)
 
     @staticmethod

@@ -6,12 +6,13 @@ Standard library only: this is the code the plant FMU runs.
 from __future__ import annotations
 
 import math
-import random
 from dataclasses import dataclass, field
 
 from .inertia import inverse, mass_matrix_rows
 from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
+from .sensors import Measurement, Sensors
+from .thrusters import Thrusters, ThrusterState
 
 DOF_FORCES = ("X", "Y", "Z", "K", "M", "N")
 ETA = ("x", "y", "z", "phi", "theta", "psi")
@@ -61,6 +62,7 @@ class ScenarioPhysics:
     extra_damping: tuple[float, ...] = (0.0,) * 6
     payload: Payload = field(default_factory=Payload)
     tau_max: tuple[float, ...] = (math.inf,) * 6
+    thrusters: Thrusters | None = None  # None: the force is applied as commanded, within tau_max
 
     def validate(self) -> ScenarioPhysics:
         _check_finite({"floater.B": self.floater_B})
@@ -71,19 +73,8 @@ class ScenarioPhysics:
         checks += [(f"tau_max.{d}", x, x > 0.0, "> 0") for d, x in zip(DOF_FORCES, self.tau_max)]
         _check_all(checks)
         self.payload.validate()
-        return self
-
-
-@dataclass(frozen=True)
-class Sensors:
-    """Additive white Gaussian noise on the measured eta and nu (12 standard deviations)."""
-
-    sigma: tuple[float, ...] = (0.0,) * 12
-    enabled: bool = True
-    seed: int = 0
-
-    def validate(self) -> Sensors:
-        _check_all([(f"sigma.{n}", s, s >= 0.0, ">= 0") for n, s in zip(ETA + NU, self.sigma)])
+        if self.thrusters is not None:
+            self.thrusters.validate()
         return self
 
 
@@ -239,8 +230,8 @@ class Auv:
         self.limits = self.physics.tau_max
         self.rope_tension_wet = self.physics.payload.wet_weight(vehicle.g)
         self._compile()
-        self.rng = random.Random(self.sensors.seed)
-        self.sigma = [float(s) for s in self.sensors.sigma]
+        self.measurement = Measurement(self.sensors)
+        self.thruster_state = ThrusterState(self.physics.thrusters) if self.physics.thrusters else None
         self.tau_applied = [0.0] * 6
 
     def _compile(self) -> None:
@@ -273,27 +264,32 @@ class Auv:
         for names, values in ((_TAU, tau), (_W, w)):
             if not all(math.isfinite(a) for a in values):
                 _check_finite(dict(zip(names, values)))
-        self.tau_applied = [min(max(float(t), -m), m) for t, m in zip(tau, self.limits)]
-        force = [t + float(d) for t, d in zip(self.tau_applied, w)]
+        commanded = [min(max(float(t), -m), m) for t, m in zip(tau, self.limits)]
+        w = [float(d) for d in w]
         ratio = dt / self.h
         if not ratio <= MAX_SUBSTEPS:
             raise ValueError(f"a step of {dt!r} s would need {ratio:.3g} RK4 sub-steps of h = {self.h!r} s; "
                              f"at most {MAX_SUBSTEPS} are taken per step (raise h or shorten the step)")
         n = max(1, math.ceil(ratio - 1e-9))
         h = dt / n
-        x = self.advance(self.x, force, n, h)
+        if self.thruster_state is None:
+            self.tau_applied = commanded
+            x = self.advance(self.x, [t + d for t, d in zip(commanded, w)], n, h)
+        else:  # each sub-step gets the thrusters' mean force over it
+            x = self.x
+            forces = self.thruster_state.substeps(commanded, n, h)
+            for f in forces:
+                x = self.advance(x, [t + d for t, d in zip(f, w)], 1, h)
+            self.tau_applied = [sum(col) / n for col in zip(*forces)]
         if not all(math.isfinite(a) for a in x):
             raise FloatingPointError("the state became non-finite; the step diverged")
         if not abs(x[4]) < THETA_MAX:  # Assumption 1: report the singularity instead of integrating past it
             raise SingularAttitudeError(x[4])
         self.x = x
 
-    def measure(self) -> list[float]:
-        """Measured [eta, nu]: true state plus seeded Gaussian sensor noise (twelve draws per call)."""
-        if not self.sensors.enabled:
-            return list(self.x)
-        gauss = self.rng.gauss
-        return [x + s * gauss(0.0, 1.0) for x, s in zip(self.x, self.sigma)]
+    def measure(self, dt: float | None = None) -> list[float]:
+        """Measured [eta, nu] of the present state (plant/sensors.py); ``dt`` since the last measurement."""
+        return self.measurement(self.x, dt)
 
 
 def _check_all(checks) -> None:

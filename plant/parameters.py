@@ -156,11 +156,22 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
 
 
 def parameter_set(name_or_path: str | Path) -> dict[str, float]:
-    """Every number of a parameter set, flat: vehicle coefficients, ``sigma.*`` and ``tau_max.*``."""
+    """Every number of a parameter set, flat: vehicle coefficients, ``sigma.*`` and ``tau_max.*``, and
+    where the set has them its sensor chain's and thrusters' numbers."""
     path, data = _read(name_or_path)
     load_vehicle(path)
     return {
         name: float(entry["value"])
-        for group in ("parameters", "sensors", "actuators")
+        for group in ("parameters", "sensors", "actuators", "sensor_chain", "thrusters")
         for name, entry in data.get(group, {}).items()
     }
+
+
+def thruster_geometry(name_or_path: str | Path) -> tuple[tuple, tuple] | None:
+    """(positions, directions) of a parameter set's six thrusters, or None if it gives none."""
+    _, data = _read(name_or_path)
+    geometry = data.get("thruster_geometry")
+    if geometry is None:
+        return None
+    return (tuple(tuple(map(float, p)) for p in geometry["positions"]),
+            tuple(tuple(map(float, e)) for e in geometry["directions"]))

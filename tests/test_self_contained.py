@@ -119,9 +119,9 @@ def test_two_builds_with_different_code_run_side_by_side_each_its_own(fmus, tmp_
         shutil.copytree(ROOT / package, tree / package, ignore=shutil.ignore_patterns("__pycache__", "build"))
     auv = tree / "plant" / "auv.py"
     text = auv.read_text()
-    assert "force = [t + float(d) for t, d in zip(self.tau_applied, w)]" in text
-    auv.write_text(text.replace("force = [t + float(d) for t, d in zip(self.tau_applied, w)]",
-                                "force = [2.0 * (t + float(d)) for t, d in zip(self.tau_applied, w)]"))
+    line = "x = self.advance(self.x, [t + d for t, d in zip(commanded, w)], n, h)"
+    assert line in text
+    auv.write_text(text.replace(line, line.replace("[t + d for", "[2.0 * (t + d) for")))
     [variant] = build(tmp_path / "variant", ["AuvPlant"], root=tree)
     assert read_model_description(str(variant)).guid != read_model_description(str(fmus["AuvPlant"])).guid
     params = {"noise": False, "B": 28.0 * 9.81}

@@ -101,7 +101,7 @@ def test_a_tiny_tuning_gives_a_non_dominated_front_whose_scenarios_run(fmu_dir, 
 
 
 def test_an_interrupted_tuning_keeps_its_trials_and_continues_to_the_budget(fmu_dir, tmp_path):
-    spec = files(tmp_path, TUNE.replace("trials = 3", "trials = 5").replace("stop_time = 2.0", "stop_time = 6.0"))
+    spec = files(tmp_path, TUNE.replace("trials = 3", "trials = 8").replace("stop_time = 2.0", "stop_time = 20.0"))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "cosim.cli", "tune", str(spec), "--serial", "--out", str(out), "--fmus",
            str(fmu_dir), "--quiet"]
@@ -113,12 +113,12 @@ def test_an_interrupted_tuning_keeps_its_trials_and_continues_to_the_budget(fmu_
     proc.communicate(timeout=60)
     assert proc.returncode == 130
     kept = complete_trials(out)
-    assert 2 <= len(kept) < 5
+    assert 2 <= len(kept) < 8
     res = subprocess.run(cmd[:-1], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr
-    assert f"{len(kept)} trials kept" in res.stderr and f"{5 - len(kept)} to run" in res.stderr
+    assert f"{len(kept)} trials kept" in res.stderr and f"{8 - len(kept)} to run" in res.stderr
     final = complete_trials(out)
-    assert len(final) == 5 and all(t in final for t in kept)  # the same trials, finished at the same times
+    assert len(final) == 8 and all(t in final for t in kept)  # the same trials, finished at the same times
 
 
 @pytest.mark.parametrize("edit, needle", [

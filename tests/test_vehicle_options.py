@@ -1,0 +1,99 @@
+"""Leonard's sensor chain and thrusters, each model on its own, through the plant FMU where it can be."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plant.parameters import parameter_set, thruster_geometry
+from plant.thrusters import Thrusters, ThrusterState
+
+from .conftest import simulate
+
+LEONARD = parameter_set("leonard")
+NEUTRAL = {"B": 28.0 * 9.81}  # neither rising nor sinking
+Y = [f"y.{n}" for n in ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")]
+
+
+def test_the_chain_reports_depth_in_steps_of_its_resolution_and_nothing_it_cannot_measure(fmus):
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "sensors": 1, "eta0.z": 1.0, "eta0.x": 2.0, "nu0.u": 0.1},
+                   steps=40, outputs=Y + ["eta.z"])
+    step = LEONARD["resolution.z"]
+    levels = log["y.z"] / step
+    print(f"depth {log['eta.z'][-1]:.6f} m reported as {log['y.z'][-1]:.6f} m ({levels[-1]:.3f} steps of {step} m)")
+    assert np.allclose(levels, np.round(levels), atol=1e-6)
+    for name in ("y.x", "y.y", "y.u", "y.v"):
+        assert np.all(log[name] == 0.0), name  # no DVL, no positioning
+
+
+def test_the_chains_noise_has_the_datasheet_statistics_and_the_declared_bias(fmus):
+    bias = 0.002
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "sensors": 1, "bias.r": bias, "seed": 3}, steps=4000,
+                   outputs=["y.r", "nu.r", "y.psi", "eta.psi"])
+    error = log["y.r"] - log["nu.r"]
+    sigma = LEONARD["sigma.r"]
+    print(f"gyro error: mean {error.mean():.3e} rad/s (bias {bias}), std {error.std():.3e} (sigma {sigma:.3e}, "
+          f"plus the quantisation step {LEONARD['resolution.r']:.2e} / sqrt(12))")
+    expected = math.sqrt(sigma**2 + LEONARD["resolution.r"] ** 2 / 12)
+    assert error.mean() == pytest.approx(bias, abs=3 * sigma / math.sqrt(len(error)) + 1e-6)
+    assert error.std() == pytest.approx(expected, rel=0.06)
+
+
+def test_heave_is_the_filtered_depth_rate_with_its_time_constant(fmus):
+    """No noise: the vehicle sinks at a constant 5 cm/s (released at that speed under the matching
+    force); the chain's heave settles at it with the first-order filter's time constant."""
+    tau_f = LEONARD["heave.tau"]
+    w0 = 0.05
+    force = -(LEONARD["Zw"] * w0 + LEONARD["Zww"] * w0 * abs(w0))  # the damping at 5 cm/s, held
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "sensors": 1, "noise": False, "nu0.w": w0, "eta0.z": 0.5},
+                   steps=60, inputs={"tau.Z": force}, outputs=["y.w", "nu.w"])
+    assert np.allclose(log["nu.w"], w0, atol=1e-9)
+    h = 0.05
+    k = 6  # 0.3 s after the first measurement
+    expected = w0 * (1.0 - (tau_f / (tau_f + h)) ** (k - 1))
+    print(f"heave after {k * h:.2f} s: {log['y.w'][k]:.5f} m/s, first-order filter {expected:.5f}; at 3 s "
+          f"{log['y.w'][-1]:.5f} (true {w0})")
+    assert log["y.w"][k] == pytest.approx(expected, abs=2 * LEONARD["resolution.z"] / h)
+    assert log["y.w"][-1] == pytest.approx(w0, abs=LEONARD["resolution.z"] / h)
+
+
+def thrusters(**kw) -> ThrusterState:
+    return ThrusterState(Thrusters(*thruster_geometry("leonard"), **kw))
+
+
+def test_the_allocation_round_trips_and_is_full_rank():
+    state = thrusters()
+    product = np.array(state.B) @ np.array(state.B_inv)
+    assert np.allclose(product, np.eye(6), atol=1e-12)
+
+
+def test_dead_band_quantisation_limits_and_lag_of_the_thrusters():
+    t = thrusters()
+    f_max, f_rev, levels = 21.6, 14.0, 127
+    # three vertical thrusters share tau_Z: 0.9 N is 0.3 N each, inside the 0.4 N dead band
+    assert t.thrusters.command([0, 0, 0.9, 0, 0, 0], t.B_inv) == [0.0] * 6
+    # 10 N of surge is 5 N per surge thruster: level round(5 / 21.6 * 127) = 29
+    cmd = t.thrusters.command([10.0, 0, 0, 0, 0, 0], t.B_inv)
+    assert cmd[0] == pytest.approx(29 / levels * f_max) and cmd[1] == cmd[0]
+    # limits, forward and reverse
+    assert t.thrusters.command([0, 0, 1e3, 0, 0, 0], t.B_inv)[3:] == [f_max] * 3
+    assert t.thrusters.command([0, 0, -1e3, 0, 0, 0], t.B_inv)[3:] == [-f_rev] * 3
+    # first-order lag: the mean thrust over the first 50 ms of a step, and the state after it
+    tau, dt = 0.1, 0.05
+    forces = t.substeps([0, 0, 1e3, 0, 0, 0], 1, dt)
+    mean = 3 * f_max * (1 - tau / dt * (1 - math.exp(-dt / tau)))
+    assert forces[0][2] == pytest.approx(mean, rel=1e-12)
+    assert t.thrust[3] == pytest.approx(f_max * (1 - math.exp(-dt / tau)), rel=1e-12)
+
+
+def test_the_plant_applies_the_thrusters_force(fmus):
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "thrusters": 1, "noise": False}, steps=40,
+                   inputs={"tau.Z": 30.0, "tau.N": 0.05}, outputs=["tau_applied.Z", "tau_applied.N"])
+    q = 21.6 / 127
+    print(f"after 2 s: Z {log['tau_applied.Z'][-1]:.4f} N for 30 N, N {log['tau_applied.N'][-1]:.4f} N m for "
+          "0.05 (inside the dead band)")
+    assert abs(log["tau_applied.Z"][-1] - 30.0) <= 3 * q / 2 + 1e-6  # within the quantisation
+    assert log["tau_applied.Z"][1] < 0.4 * 30.0  # the lag: well short after 50 ms
+    assert log["tau_applied.N"][-1] == 0.0
