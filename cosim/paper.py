@@ -138,6 +138,9 @@ def tables_markdown(summary: dict, realistic: dict | None = None) -> str:
     lines += [""] + _table("Table 3: INT, integral of |tau|", "int", PAPER_INT, summary, ("PD", "PID", "RPD"), sc,
                            0, "depth in N s, yaw in N m s; ours integrate the applied body-frame Z and N")
     lines += _orderings("int", PAPER_INT, summary, [("RPD", "PD")], sc)
+    lines += [""] + _table("Table 3b (this simulation only): chatter, the RMS of the applied force's change per "
+                           "sample", "chatter", {}, summary, ("PD", "PID", "RPD", "BS", "RBS"), sc, 3,
+                           "depth in N, yaw in N m; the paper's column is empty: it reports no such measure")
     lines += [""] + _table("Table 4: RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"), sc[:2], 4,
                            "z in m, psi in deg")
     lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
