@@ -1,0 +1,103 @@
+"""Physics pinned by first principles, not by recorded outputs: what a wrong constant cannot pass."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.fmu import FmuInstance
+from cosim.libcosim import run_with_libcosim
+from cosim.master import run_system
+from cosim.scenario import build_system, load_scenario, write_system
+from cosim.ssp import read_ssd
+from plant.kinematics import wrap_angle
+from plant.parameters import parameter_set
+
+from .conftest import simulate
+
+LEONARD = parameter_set("leonard")
+# no CG offset and no product of inertia: the mass matrix is diagonal, each DOF its own mass
+DIAGONAL = {"noise": False, "B": 28.0 * 9.81, "xG": 0.0, "yG": 0.0, "zG": 0.0, "xB": 0.0, "yB": 0.0, "zB": 0.0,
+            "Ixz": 0.0, **{f"tau_max.{f}": 1e3 for f in "XYZKMN"}}
+DOFS = [("X", "u", "m", "Xudot", "Xu"), ("Y", "v", "m", "Yvdot", "Yv"), ("Z", "w", "m", "Zwdot", "Zw"),
+        ("K", "p", "Ix", "Kpdot", "Kp"), ("M", "q", "Iy", "Mqdot", "Mq"), ("N", "r", "Iz", "Nrdot", "Nr")]
+
+
+@pytest.mark.parametrize("force, velocity, rigid, added, damping", DOFS)
+def test_the_first_acceleration_under_a_step_force_is_force_over_mass_with_added_mass(fmus, force, velocity, rigid,
+                                                                                     added, damping):
+    F, dt = 3.0, 1e-3
+    log = simulate(fmus["AuvPlant"], {**DIAGONAL, "h": 1e-4}, steps=1, dt=dt, inputs={f"tau.{force}": F},
+                   outputs=[f"nu.{velocity}"])
+    mass = LEONARD[rigid] - LEONARD[added]  # eq. 41-42: M_RB + M_A, SNAME signs
+    # from rest, linear damping bends v(t) = a t (1 - t / (2 tau)) with tau = mass / -damping
+    expected = F / mass * dt * (1.0 - dt * -LEONARD[damping] / (2.0 * mass))
+    print(f"{velocity}: {log[f'nu.{velocity}'][-1]:.9e} after {dt} s, F / (m - {added}) gives {expected:.9e}")
+    assert log[f"nu.{velocity}"][-1] == pytest.approx(expected, rel=1e-5)
+
+
+def test_the_restoring_moment_at_a_known_roll_rights_the_vehicle_by_the_metacentric_moment(fmus):
+    """A CB 2 cm above the CG (zB = -0.02) and a roll of 0.3 rad: g_K = -zB B sin(phi) (Fossen 4.6)."""
+    phi, zB, dt = 0.3, -0.02, 1e-3
+    log = simulate(fmus["AuvPlant"], {**DIAGONAL, "zB": zB, "eta0.phi": phi, "h": 1e-4}, steps=1, dt=dt,
+                   outputs=["nu.p"])
+    moment = zB * LEONARD["m"] * 9.81 * math.sin(phi)  # -g_K: the buoyancy above the CG pulls upright
+    inertia = LEONARD["Ix"] - LEONARD["Kpdot"]
+    expected = moment / inertia * dt * (1.0 - dt * -LEONARD["Kp"] / (2.0 * inertia))  # as above, damped
+    print(f"roll rate after {dt} s: {log['nu.p'][-1]:.6e} rad/s, expected {expected:.6e}")
+    assert log["nu.p"][-1] == pytest.approx(expected, rel=1e-5) and expected < 0
+
+
+@pytest.mark.parametrize("offset, hangs", [(-1e-9, True), (0.0, False), (1e-9, False)])
+def test_the_rope_pulls_only_while_the_payload_is_above_the_floor(fmus, offset, hangs):
+    floor, rope = 2.0, 0.6
+    params = {"payload.m": 0.335, "payload.rho": 7850.0, "rope.L": rope, "floor.z": floor, "eta0.z": floor - rope
+              + offset, "noise": False}
+    with FmuInstance(fmus["AuvPlant"], "rope", params) as p:
+        depth, tension = p.get(["payload.depth", "rope.T"])
+    wet = 0.335 * 9.81 * (1.0 - 1000.0 / 7850.0)
+    print(f"payload {depth - floor:+.1e} m from the floor: tension {tension:.6f} N")
+    assert depth == pytest.approx(floor + offset, abs=1e-15)
+    assert tension == (pytest.approx(wet, rel=1e-12) if hangs else 0.0)
+
+
+def test_a_scaled_connection_is_applied_by_our_reader_master_and_libcosim(fmus, tmp_path):
+    """controller.tau.Z -> plant.tau.Z with factor 2 and offset 0.5, through the SSD writer and reader."""
+    fmu_dir = fmus["AuvPlant"].parent
+    sc = load_scenario("s1_nominal")
+    sc.stop_time = 5.0
+    system = build_system(sc, "PD", fmu_dir, overrides={"plant": {"noise": False}})
+    [con] = [c for c in system.connections if (c.end_element, c.end_connector) == ("plant", "tau.Z")]
+    con.factor, con.offset = 2.0, 0.5
+    ssd = write_system(system, tmp_path / "scaled.ssd")
+    [back] = [c for c in read_ssd(ssd).connections if c.end_connector == "tau.Z"]
+    assert (back.factor, back.offset) == (2.0, 0.5)
+    ours = run_system(read_ssd(ssd), "jacobi").data
+    theirs = run_with_libcosim(ssd, 5.0)
+    for name, d in (("ours", ours), ("libcosim", theirs)):
+        sent, applied = d["controller.tau.Z"][: len(d) - 1], d["plant.tau_applied.Z"][1:]
+        assert np.array_equal(applied, 2.0 * sent + 0.5), name  # Jacobi: the command of the row before
+    print(f"applied heave force = 2 x command + 0.5 N in both engines over {len(ours)} rows")
+
+
+def test_a_wrapped_and_an_unwrapped_heading_give_the_same_controller_outputs(fmus):
+    """The heading crosses +-pi: a plant that wraps it and one that does not must look the same."""
+    names = [f"eta.{d}" for d in ("x", "y", "z", "phi", "theta", "psi")]
+    outputs = [f"tau.{f}" for f in "XYZKMN"] + [f"d_hat.{d}" for d in ("z", "psi")] + ["sigma_hat.psi"]
+    logs = []
+    for wrap in (False, True):
+        rows = []
+        with FmuInstance(fmus["StaController"], f"seam_{wrap}", {"law": 2, "delay": 0}) as c:
+            for k in range(120):
+                psi = 3.0 + 0.004 * k  # passes pi at k = 35
+                c.set(names + ["nu.r", "eta_d.psi"], [0, 0, 0.5, 0, 0, wrap_angle(psi) if wrap else psi, 0.08,
+                                                        wrap_angle(3.1) if wrap else 3.1])
+                c.do_step(0.05)
+                rows.append(c.get(outputs))
+        logs.append(np.array(rows))
+    plain, wrapped = logs
+    assert np.sign(plain[:, 7]).tolist() == np.sign(wrapped[:, 7]).tolist()  # d_hat.psi keeps its sign
+    np.testing.assert_allclose(wrapped, plain, rtol=1e-9, atol=1e-9)
+    print(f"largest difference across the seam: {np.max(np.abs(wrapped - plain)):.1e}")
