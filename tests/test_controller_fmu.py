@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 from controller.laws import Controller, Gains
 from controller.nominal import NominalModel
-from controller.observer import DEFAULT_L, levant_gains
 from cosim.fmu import FmuError, FmuInstance
 
 from .conftest import simulate
@@ -50,7 +49,13 @@ INPUT = {
     "eta_d_ddot": [0, 0, 0.01, 0, 0, 0.001],
 }
 m, Iz, Dz, Dpsi, net = 28.0, 0.65, 80.0, 2.9, 9.0  # nominal (50)-(52): g_z = B - W = 9 N
-Kp, Kd, Ki, Lam, Ups, beta, Ts = (120.0, 4.0), (60.0, 1.5), (40.0, 1.0), 1.5, 2.0, 0.01, 0.05
+# every gain its own value, none its default, so a dropped factor or two gains swapped shows
+Kp, Kd, Ki, Lam, Ups = (133.0, 5.5), (47.0, 2.1), (29.0, 0.7), (1.9, 1.3), (2.7, 3.1)
+Gam, K2s, beta, beta_BS, Ts = (1.6, 0.8), (3.7, 11.0), 0.03, 0.07, 0.05
+GAINS = {"beta": beta, "beta_BS": beta_BS}
+for _name, _values in (("Kp", Kp), ("Kd", Kd), ("Ki", Ki), ("Lambda", Lam), ("Upsilon", Ups), ("Gamma", Gam),
+                       ("K2", K2s), ("K1", (2.9, 5.3))):
+    GAINS.update({f"{_name}.z": _values[0], f"{_name}.psi": _values[1]})
 e, edot = (-0.2, -0.2), (0.1 - 0.05, 0.05 - 0.02)
 vel, acc_d, vel_d = (0.1, 0.05), (0.01, 0.001), (0.05, 0.02)
 mass, damp, grav = (m, Iz), (Dz, Dpsi), (net, 0.0)
@@ -62,15 +67,15 @@ def pd_by_hand(i):
 
 def bs_bracket_by_hand(i):
     F = -(damp[i] * vel[i] + grav[i]) / mass[i]
-    e2 = edot[i] + Lam * e[i]
-    return acc_d[i] - e[i] - F + Lam * (Lam * e[i] - e2) - Ups * e2
+    e2 = edot[i] + Lam[i] * e[i]
+    return acc_d[i] - e[i] - F + Lam[i] * (Lam[i] * e[i] - e2) - Ups[i] * e2
 
 
 def d_hat_after_one_sample(i, tau_eta0):
     """One implicit STA step with the same measurement twice: r = h f0 (sigma_hat0 = sigma0, d_hat0 = 0)."""
-    K2 = levant_gains(DEFAULT_L[(2, 5)[i]])[1]  # the default: 4 L
+    K2 = K2s[i]
     F = -(damp[i] * vel[i] + grav[i]) / mass[i]
-    r = Ts * (F + 1.0 * vel[i] + tau_eta0 / mass[i])
+    r = Ts * (F + Gam[i] * vel[i] + tau_eta0 / mass[i])
     band = Ts * Ts * K2 / 2
     return -r / Ts if abs(r) <= band else -Ts * (K2 / 2) * math.copysign(1.0, r)
 
@@ -78,7 +83,7 @@ def d_hat_after_one_sample(i, tau_eta0):
 def law_output(fmus, law, samples, delay=0):
     names = [f"eta.{d}" for d in DOFS] + [f"nu.{n}" for n in NU] + REFS
     values = sum((INPUT[k] for k in ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot")), [])
-    with FmuInstance(fmus["StaController"], "c", {"law": LAW[law], "delay": delay}) as c:
+    with FmuInstance(fmus["StaController"], "c", {"law": LAW[law], "delay": delay, **GAINS}) as c:
         c.set(names, values)
         for _ in range(samples):
             c.do_step(Ts)
@@ -117,8 +122,8 @@ def test_rpd_matches_equations_29_30(fmus, delay):
 
 def test_rbs_matches_equations_39_40(fmus):
     (Z, N), _ = law_output(fmus, "RBS", 2)
-    e2 = [edot[i] + Lam * e[i] for i in range(2)]
-    K_hat = Ts * beta * math.hypot(*e2)  # (40)
+    e2 = [edot[i] + Lam[i] * e[i] for i in range(2)]
+    K_hat = Ts * beta_BS * math.hypot(*e2)  # (40)
     for i, got in enumerate((Z, N)):
         d_hat = d_hat_after_one_sample(i, mass[i] * bs_bracket_by_hand(i))
         want = mass[i] * (bs_bracket_by_hand(i) - d_hat - K_hat * math.copysign(1.0, e2[i]))
