@@ -20,22 +20,11 @@ from cosim.scenario import build_system, load_scenario, write_system
 from cosim.ssp import SspError, read_ssd
 
 from .hosts import ROOT, namespaces_available
+from .test_campaign import SMALL
 
-CAMPAIGN = """
-name = "faults"
-scenario = "s1_nominal"
-laws = ["PD", "RPD"]
-samples = 8
-method = "sobol"
-seed = 5
-stop_time = 1.0
-metrics = ["rmse.z", "int.z"]
-
-[parameters."plant.floater.B"]
-distribution = "uniform"
-low = 0.0
-high = 18.0
-"""
+# the campaign of tests/test_campaign.py, made shorter and renamed
+CAMPAIGN = (SMALL.replace('name = "small"', 'name = "faults"').replace("seed = 3", "seed = 5")
+            .replace("stop_time = 4.0", "stop_time = 1.0"))
 
 
 @pytest.fixture(scope="module")

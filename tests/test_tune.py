@@ -15,6 +15,7 @@ import pytest
 from cosim.studies.tune import dominates
 
 from .hosts import ROOT
+from .test_campaign import SMALL
 
 TUNE = """
 name = "tiny"
@@ -39,20 +40,8 @@ metric = "chatter.z"
 statistic = "median"
 """
 
-CAMPAIGN = """
-name = "c"
-scenario = "s1_nominal"
-laws = ["RPD"]
-samples = 4
-method = "sobol"
-seed = 1
-metrics = ["rmse.z"]
-
-[parameters."plant.floater.B"]
-distribution = "uniform"
-low = 0.0
-high = 18.0
-"""
+# the campaign of tests/test_campaign.py, RPD only
+CAMPAIGN = SMALL.replace('name = "small"', 'name = "c"').replace('laws = ["PD", "RPD"]', 'laws = ["RPD"]')
 
 
 @pytest.fixture(scope="module")
