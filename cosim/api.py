@@ -89,12 +89,11 @@ def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Pa
     out = Path(out)
     entries = {}
     # the controller is told the command delay this coupling imposes, unless the scenario says otherwise
-    coupled = {"controller": {"delay": COMMAND_DELAY[algorithm]}}
+    told = "delay" in scenario.parameters.get("controller", {})
+    coupled = {"controller": {} if told else {"delay": COMMAND_DELAY[algorithm]}}
     for component, values in (overrides or {}).items():
         coupled.setdefault(component, {}).update(values)
     for law in laws or scenario.laws:
-        if "delay" in scenario.parameters.get("controller", {}):
-            coupled["controller"].pop("delay", None)
         system = build_system(scenario, law, fmu_dir, overrides=coupled)
         ssd = write_system(system, out / scenario.name / f"{law}.ssd")
         bar = Progress(f"[{scenario.name} {law}]", progress)
