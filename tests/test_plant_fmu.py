@@ -284,3 +284,28 @@ def test_the_fast_scalar_rhs_equals_the_matrix_model(state, force, offsets, hang
         k4 = derivatives([a + h * b for a, b in zip(state, k3)], force)
         state = [a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(state, k1, k2, k3, k4)]
     assert advance(list(x), force, 3, h) == state
+
+
+@settings(max_examples=200, deadline=None)
+@given(entries=st.lists(st.floats(-3.0, 3.0).map(lambda x: round(x * 2) / 2), min_size=16, max_size=16))
+def test_the_plain_python_inverse_and_definiteness_check_agree_with_numpy(entries):
+    """plant/inertia.py inverts the mass matrix and checks it in plain Python; numpy is the reference.
+    Entries on a grid of halves give exact ones, zeros and pivots that need row swaps."""
+    from plant.inertia import cholesky_failure, inverse
+
+    A = np.array(entries).reshape(4, 4)
+    if abs(np.linalg.det(A)) > 1e-6:
+        np.testing.assert_allclose(inverse(A.tolist()), np.linalg.inv(A), rtol=1e-9, atol=1e-9)
+    for S in (A @ A.T + np.diag([0.0, 0.5, 0.0, 1.0]), A + A.T):  # definite or not, symmetric
+        smallest = np.linalg.eigvalsh(S).min()
+        if abs(smallest) > 1e-9:  # clear of the boundary, where round-off decides
+            assert (cholesky_failure(S.tolist()) is None) == (smallest > 0)
+
+
+def test_the_definiteness_check_and_the_inverse_name_what_fails():
+    from plant.inertia import cholesky_failure, inverse
+
+    assert cholesky_failure([[0.0, 0.0], [0.0, 1.0]]) == (0, 0.0)  # a zero pivot is not definite
+    assert cholesky_failure([[1.0, 2.0], [2.0, 1.0]]) == (1, -3.0)
+    with pytest.raises(ZeroDivisionError, match="^the matrix is singular$"):
+        inverse([[1.0, 2.0], [2.0, 4.0]])
