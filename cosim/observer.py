@@ -48,21 +48,10 @@ WINDOW, HOLD = 0.5, 1.0
 
 def controller_values(system) -> dict:
     """The controller's parameter values in ``system``: its FMU's start values, then the bindings."""
-    from fmpy import read_model_description
+    from .scenario import parameter_starts
 
     comp = system.component("controller")
-    md = read_model_description(str(system.fmu_path(comp)))
-    values = {v.name: _start(v) for v in md.modelVariables if v.causality == "parameter"}
-    values.update(comp.parameters)
-    return values
-
-
-def _start(v):
-    if v.type == "Real":
-        return float(v.start)
-    if v.type == "Integer":
-        return int(v.start)
-    return v.start in (True, "true")
+    return {**parameter_starts(system.fmu_path(comp)), **comp.parameters}
 
 
 def nominal_model(values: dict) -> NominalModel:
@@ -86,11 +75,11 @@ def true_disturbance(data: np.ndarray, values: dict, h: float) -> np.ndarray:
         T = rate_rows(e[3], e[4])
         z2 = [sum(R[i][j] * n[j] for j in range(3)) for i in range(3)] + \
              [sum(T[i][j] * n[3 + j] for j in range(3)) for i in range(3)]
-        return e, z2, [b + g * a for a, b, g in zip(e, z2, gamma)], R
+        (bias,) = model.bias(e, z2, z2)  # each state ends one interval and starts the next: once
+        return e, z2, [b + g * a for a, b, g in zip(e, z2, gamma)], R, bias
 
     def drift(s, force):
-        e, z2, _, R = s
-        (bias,) = model.bias(e, z2, z2)
+        e, z2, _, R, bias = s
         tau_eta = earth_from_body(R, e[3], e[4], force)
         return [(t - b) * mi + g * z for b, mi, g, z, t in zip(bias, M_inv, gamma, z2, tau_eta)]
 

@@ -196,14 +196,27 @@ def connections() -> list[Connection]:
 
 
 @lru_cache(maxsize=32)
-def _variables(fmu: str) -> dict:
+def _model_description(fmu: str):
     if not zipfile.is_zipfile(fmu):
         raise ScenarioError(f"{fmu} is not an FMU (not a zip archive)")
     try:
-        md = read_model_description(fmu)
+        return read_model_description(fmu)
     except Exception as err:  # fmpy raises what its XML and zip readers raise
         raise ScenarioError(f"{fmu} has no readable modelDescription.xml: {err}") from None
-    return {v.name: (v.causality, v.type, v.unit if hasattr(v, "unit") else None) for v in md.modelVariables}
+
+
+@lru_cache(maxsize=32)
+def _variables(fmu: str) -> dict:
+    """name -> (causality, type, unit) of an FMU's variables."""
+    return {v.name: (v.causality, v.type, v.unit if hasattr(v, "unit") else None)
+            for v in _model_description(fmu).modelVariables}
+
+
+def parameter_starts(fmu: str | Path) -> dict:
+    """The start values of an FMU's parameters, as Python floats, ints and booleans."""
+    cast = {"Real": float, "Integer": int, "Boolean": lambda x: x in (True, "true")}
+    return {v.name: cast.get(v.type, str)(v.start) for v in _model_description(str(fmu)).modelVariables
+            if v.causality == "parameter"}
 
 
 def variable_types(fmus: dict[str, Path]) -> dict:

@@ -41,6 +41,7 @@ from ..scenario import (
     DOFS,
     Scenario,
     ScenarioError,
+    _model_description,
     _variables,
     check_name,
     dump_scenario,
@@ -334,9 +335,7 @@ class _Progress:
 
 def fmu_guids(fmu_dir: Path) -> dict[str, str]:
     """The GUID of each FMU: a digest of its bundled code, so it changes exactly when the code does."""
-    from fmpy import read_model_description
-
-    return {p.name: read_model_description(str(p)).guid for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+    return {p.name: _model_description(str(p)).guid for p in sorted(Path(fmu_dir).glob("*.fmu"))}
 
 
 def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None = None, workers: int | None = None,

@@ -38,8 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.laws import LAWS
+
 from ..metrics import METRIC_KINDS, unit
-from ..scenario import DOFS, _variables, check_name, dump_scenario, read_toml
+from ..scenario import DOFS, ScenarioError, _variables, check_name, dump_scenario, parameter_starts, read_toml
 from .campaign import Campaign, CampaignError, Pool, load_campaign
 from .store import write_atomically
 
@@ -102,16 +104,14 @@ def load_tuning(path: str | Path, trials: int | None = None) -> Tuning:
     except CampaignError as err:
         raise TuneError(f"{path}: campaign: {err}") from None
     if "stop_time" in data:
-        from ..scenario import ScenarioError
-
         campaign.scenario.stop_time = data["stop_time"]
         try:
             campaign.scenario.validate()
         except ScenarioError as err:
             raise TuneError(f"{path}: stop_time: {err}") from None
     law = data.get("law", "RPD")
-    if law not in ("PD", "PID", "RPD", "BS", "RBS"):
-        raise TuneError(f"{path}: law = {law!r} is not one of PD, PID, RPD, BS, RBS")
+    if law not in LAWS:
+        raise TuneError(f"{path}: law = {law!r} is not one of {', '.join(LAWS)}")
     gains = data["gains"]
     if not isinstance(gains, dict) or not gains:
         raise TuneError(f"{path}: gains = {gains!r} must be a table of \"<parameter>\" = [low, high]")
@@ -197,12 +197,9 @@ def front(points: list[tuple]) -> list[int]:
 def default_gains(tuning: Tuning, fmu_dir: Path) -> dict:
     """The hand-picked values of the free gains: the scenario's, else the FMU's (0 = derived from L,
     resolved here so the defaults are numbers a front can be compared with)."""
-    from fmpy import read_model_description
-
     from controller.observer import levant_gains
 
-    starts = {v.name: float(v.start) for v in read_model_description(str(Path(fmu_dir) / "StaController.fmu"))
-              .modelVariables if v.type == "Real" and v.causality == "parameter"}
+    starts = parameter_starts(Path(fmu_dir) / "StaController.fmu")
     scenario = tuning.campaign.scenario.parameters.get("controller", {})
     values = {}
     for name in tuning.gains:
