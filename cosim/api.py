@@ -7,41 +7,84 @@ which is updated after every run, so a failure loses nothing that finished befor
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
 import time
 from pathlib import Path
 
 from controller.trajectory import DOFS
-from fmus.build import DEFAULT_OUT, RECIPES, build
+from fmus.build import DEFAULT_OUT, VERSIONS, build, fmu_folder
 
 from .master import COMMAND_DELAY, CosimError, run_system
 from .metrics import summarize
 from .observer import analyse
 from .results import OutputError, update_summary, write_csv
-from .scenario import Scenario, build_system, load_scenario, write_system
+from .scenario import COMPONENTS, Scenario, ScenarioError, build_system, load_scenario, write_system
 from .ssp import read_ssd
+
+
+def fmi_versions(spec: int | str | dict = 2) -> dict[str, int]:
+    """The FMI version of each component from ``2``, ``3`` or, for a mixed system, a mapping or text such
+    as ``"controller=3"`` or ``"controller=3,plant=2"`` (components not named: 2)."""
+    if isinstance(spec, str) and "=" not in spec:
+        spec = spec.strip()
+        spec = int(spec) if spec.isdigit() else spec
+    if isinstance(spec, int) and not isinstance(spec, bool):
+        spec = dict.fromkeys(COMPONENTS, spec)
+    elif isinstance(spec, str):
+        pairs = [item.partition("=") for item in spec.split(",") if item.strip()]
+        if any(not sep or not v.strip().isdigit() for _, sep, v in pairs):
+            raise ScenarioError(f"--fmi {spec!r}: give 2, 3 or component=version pairs like controller=3,plant=2")
+        spec = {c.strip(): int(v) for c, _, v in pairs}
+    if not isinstance(spec, dict):
+        raise ScenarioError(f"FMI version {spec!r}: give 2, 3 or a version per component")
+    unknown = set(spec) - set(COMPONENTS)
+    if unknown:
+        raise ScenarioError(f"FMI version for unknown component(s) {', '.join(sorted(unknown))}; the components are "
+                            f"{', '.join(COMPONENTS)}")
+    versions = {c: spec.get(c, 2) for c in COMPONENTS}
+    bad = {c: v for c, v in versions.items() if v not in VERSIONS}
+    if bad:
+        raise ScenarioError(f"FMI version {bad}: each must be one of {', '.join(map(str, VERSIONS))}")
+    return versions
 
 
 def _newest_source() -> float:
     """Modification time of the newest file the FMUs are built from."""
     root = Path(__file__).resolve().parent.parent
     files = [f for pkg in ("plant", "controller", "fmus") for f in (root / pkg).rglob("*")
-             if f.suffix in (".py", ".json", ".c") and "build" not in f.parts]
+             if f.suffix in (".py", ".json", ".c", ".h") and "build" not in f.parts]
     return max(f.stat().st_mtime for f in files)
 
 
-def ensure_fmus(fmu_dir: str | Path | None = None) -> Path:
-    """The FMU folder, (re)building the default FMUs first if any is missing or older than its sources.
-    A folder given explicitly is used as it is, once its FMUs exist."""
+def ensure_fmus(fmu_dir: str | Path | None = None, fmi: int | str | dict = 2) -> Path:
+    """The folder of the FMUs of the FMI versions ``fmi`` asks for (see :func:`fmi_versions`), (re)building
+    the default FMUs first if any is missing or older than its sources. A build folder given explicitly is
+    used as it is, once its FMUs exist. For a mixed system the folder is ``<build>/mixed/<versions>``,
+    holding links to the FMUs of each version."""
+    versions = fmi_versions(fmi)
     explicit = fmu_dir is not None
-    fmu_dir = Path(fmu_dir or DEFAULT_OUT)
-    paths = [fmu_dir / f"{r.name}.fmu" for r in RECIPES]
-    missing = any(not p.exists() for p in paths)
-    stale = not missing and not explicit and min(p.stat().st_mtime for p in paths) < _newest_source()
+    root = Path(fmu_dir or DEFAULT_OUT)
+    paths = {c: fmu_folder(root, v) / f"{COMPONENTS[c]}.fmu" for c, v in versions.items()}
+    missing = any(not p.exists() for p in paths.values())
+    stale = not missing and not explicit and min(p.stat().st_mtime for p in paths.values()) < _newest_source()
     if missing or stale:
-        print(f"{'re' if stale else ''}building the FMUs into {fmu_dir} ...", file=sys.stderr)
-        build(fmu_dir)
-    return fmu_dir
+        print(f"{'re' if stale else ''}building the FMUs into {root} ...", file=sys.stderr)
+        build(root)
+    if len(set(versions.values())) == 1:
+        return fmu_folder(root, next(iter(versions.values())))
+    folder = root / "mixed" / "_".join(f"{c}{v}" for c, v in versions.items())
+    folder.mkdir(parents=True, exist_ok=True)
+    for path in paths.values():
+        link = folder / path.name
+        staged = link.with_name(f".{path.name}.{os.getpid()}")
+        try:
+            os.link(path, staged)
+        except OSError:  # a file system without hard links
+            shutil.copyfile(path, staged)
+        staged.replace(link)
+    return folder
 
 
 class Progress:
@@ -77,15 +120,16 @@ def controlled_dofs(scenario: Scenario) -> list[str]:
 
 def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Path = "results",
         algorithm: str = "jacobi", fmu_dir: str | Path | None = None, stop_time: float | None = None,
-        progress: bool = True, overrides: dict | None = None) -> dict:
+        progress: bool = True, overrides: dict | None = None, fmi: int | str | dict = 2) -> dict:
     """Run one scenario for each law; returns {law: summary entry}. Raises on a bad setup; a run
-    that fails midway is written up to the failure and marked ``complete: false``."""
+    that fails midway is written up to the failure and marked ``complete: false``. ``fmi`` chooses the
+    FMI version of the FMUs, per component if wanted (:func:`fmi_versions`)."""
     if algorithm not in COMMAND_DELAY:
         raise CosimError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(COMMAND_DELAY)}")
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if stop_time is not None:
         scenario.stop_time = float(stop_time)
-    fmu_dir = ensure_fmus(fmu_dir)
+    fmu_dir = ensure_fmus(fmu_dir, fmi)
     out = Path(out)
     entries = {}
     # the controller is told the command delay this coupling imposes, unless the scenario says otherwise

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fmus.build import DEFAULT_OUT, RECIPES
+from fmus.build import DEFAULT_OUT, RECIPES, VERSIONS
 
 from .fmu import FmuError
 from .master import ALGORITHMS, CosimError
@@ -33,7 +33,7 @@ def cmd_run(args) -> int:
     from .api import run
 
     entries = run(args.scenario, laws=_laws(args.law), out=args.out, algorithm=args.algorithm,
-                  fmu_dir=args.fmus, stop_time=args.stop, progress=not args.quiet)
+                  fmu_dir=args.fmus, stop_time=args.stop, progress=not args.quiet, fmi=args.fmi)
     failed = False
     for law, e in entries.items():
         if not e["complete"]:
@@ -48,7 +48,7 @@ def cmd_run(args) -> int:
 def cmd_paper(args) -> int:
     from .paper import reproduce
 
-    tables = reproduce(args.out, algorithm=args.algorithm, fmu_dir=args.fmus, progress=not args.quiet)
+    tables = reproduce(args.out, algorithm=args.algorithm, fmu_dir=args.fmus, progress=not args.quiet, fmi=args.fmi)
     print(tables.read_text())
     print(f"figures in {tables.parent / 'figures'}; tables in {tables}")
     return 0
@@ -59,7 +59,8 @@ def cmd_validate(args) -> int:
 
     from .api import ensure_fmus
 
-    paths = args.fmu or [ensure_fmus(args.fmus) / f"{r.name}.fmu" for r in RECIPES]
+    versions = [args.fmi] if args.fmi else list(VERSIONS)
+    paths = args.fmu or [ensure_fmus(args.fmus, v) / f"{r.name}.fmu" for v in versions for r in RECIPES]
     bad = 0
     for path in paths:
         if not Path(path).exists():
@@ -89,7 +90,8 @@ def cmd_campaign(args) -> int:
     campaign = load_campaign(args.file, samples=args.samples)
     out = Path(args.out or Path("results") / "campaigns" / campaign.name)
     run_campaign(campaign, out, fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler,
-                 serial=args.serial, progress=not args.quiet, keep_failed=args.keep_failed, restart=args.restart)
+                 serial=args.serial, progress=not args.quiet, keep_failed=args.keep_failed, restart=args.restart,
+                 fmi=args.fmi)
     report = write_report(out)
     print(report.read_text())
     print(f"results in {out / 'results.csv'}; report in {report}")
@@ -102,7 +104,7 @@ def cmd_tune(args) -> int:
     tuning = load_tuning(args.file, trials=args.trials)
     out = Path(args.out or Path("results") / "tuning" / tuning.name)
     report = run_tuning(tuning, out, fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler,
-                        serial=args.serial, progress=not args.quiet)
+                        serial=args.serial, progress=not args.quiet, fmi=args.fmi)
     print(report.read_text())
     print(f"front in {out / 'pareto.csv'}, figure {out / 'pareto.png'}, scenarios in {out / 'front'}, "
           f"choice {out / 'best.toml'}")
@@ -115,7 +117,7 @@ def cmd_export(args) -> int:
     from .ssp import pack_ssp
 
     out = Path(args.out)
-    system = build_system(load_scenario(args.scenario), args.law, ensure_fmus(args.fmus))
+    system = build_system(load_scenario(args.scenario), args.law, ensure_fmus(args.fmus, args.fmi))
     if out.suffix == ".ssp":
         ssd = write_system(system, out.with_suffix("") / "SystemStructure.ssd")
         print(pack_ssp(ssd, out))
@@ -129,15 +131,21 @@ def parser() -> argparse.ArgumentParser:
                                 "for underwater vehicles (Guerrero et al.)")
     sub = p.add_subparsers(dest="command", required=True)
 
+    def fmus(sp, fmi_default="2"):
+        sp.add_argument("--fmus", default=None, help=f"build folder of the FMUs (default {DEFAULT_OUT}, built if "
+                        "missing); FMI 3.0 ones are in its fmi3/")
+        sp.add_argument("--fmi", default=fmi_default, help="FMI version of the FMUs: 2 or 3, or per component for a "
+                        f"mixed system, e.g. controller=3 (default {fmi_default or 'both'})")
+
     def common(sp, out_default, algorithm="jacobi"):
         sp.add_argument("--out", default=out_default, help=f"output folder (default {out_default})")
-        sp.add_argument("--fmus", default=None, help=f"folder of built FMUs (default {DEFAULT_OUT}, built if missing)")
+        fmus(sp)
         sp.add_argument("--algorithm", choices=ALGORITHMS, default=algorithm,
                         help=f"coupling scheme (default {algorithm}); the controller is told the command delay it "
                         "imposes")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
 
-    b = sub.add_parser("build", help="build every FMU")
+    b = sub.add_parser("build", help="build every FMU, FMI 2.0 and FMI 3.0 (into OUT/fmi3)")
     b.add_argument("--out", default=str(DEFAULT_OUT))
     b.set_defaults(func=cmd_build)
     r = sub.add_parser("run", help="run one scenario for one or more laws")
@@ -151,7 +159,7 @@ def parser() -> argparse.ArgumentParser:
     pp.set_defaults(func=cmd_paper)
     v = sub.add_parser("validate", help="fmpy's validate_fmu on FMUs (default: the built ones)")
     v.add_argument("fmu", nargs="*")
-    v.add_argument("--fmus", default=None)
+    fmus(v, None)
     v.set_defaults(func=cmd_validate)
     pl = sub.add_parser("plot", help="draw the figures of a results directory")
     pl.add_argument("results")
@@ -164,7 +172,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:8786)")
     c.add_argument("--serial", action="store_true", help="run in this process, one after the other (debugging)")
     c.add_argument("--out", default=None, help="output folder (default results/campaigns/<name>)")
-    c.add_argument("--fmus", default=None)
+    fmus(c)
     c.add_argument("--keep-failed", action="store_true", help="keep failed runs instead of retrying them")
     c.add_argument("--restart", action="store_true", help="discard the results in --out of a different campaign")
     c.add_argument("--quiet", action="store_true")
@@ -176,14 +184,14 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     t.add_argument("--serial", action="store_true", help="run in this process (debugging)")
     t.add_argument("--out", default=None, help="output folder (default results/tuning/<name>)")
-    t.add_argument("--fmus", default=None)
+    fmus(t)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_tune)
     e = sub.add_parser("export", help="write a scenario's system for other tools (.ssd, or .ssp with the FMUs)")
     e.add_argument("--scenario", default="s1_nominal")
     e.add_argument("--law", default="RPD")
     e.add_argument("--out", default="system.ssp")
-    e.add_argument("--fmus", default=None)
+    fmus(e)
     e.set_defaults(func=cmd_export)
     return p
 

@@ -1,7 +1,8 @@
-"""One FMU instance driven through fmpy's FMI 2.0 co-simulation API, addressed by variable names.
+"""One FMU instance driven through fmpy's FMI 2.0 or 3.0 co-simulation API, addressed by variable names.
 
 Every FMI call's status is checked; a failure raises :class:`FmuError` naming the instance, the call,
-the simulation time and the messages the FMU logged.
+the simulation time and the messages the FMU logged. The two versions look alike from here: FMI 3.0's
+Float64 and Int32 are spoken of as FMI 2.0's Real and Integer (:func:`kind`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import shutil
 import tempfile
 import zipfile
 from ctypes import byref
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +31,43 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
     free,
 )
+from fmpy.fmi3 import FMU3Slave, fmi3Boolean, fmi3Float64
 from fmpy.logging import addLoggerProxy
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+# a variable's type in FMI 2.0 terms, whichever version declares it
+KINDS = {"Real": "Real", "Float64": "Real", "Integer": "Integer", "Int32": "Integer", "Boolean": "Boolean",
+         "String": "String"}
+
+
+def kind(variable) -> str:
+    """``Real``, ``Integer``, ``Boolean`` or ``String``: the FMI 2.0 name of a variable's type."""
+    return KINDS.get(variable.type, variable.type)
+
+
+@dataclass(frozen=True)
+class _Api:
+    """What FmuInstance calls in one FMI version."""
+
+    prefix: str
+    real: type  # the C type of a Real / Float64
+    getter: str  # fmpy's method reading Reals
+    setters: dict  # kind -> fmpy's method setting it
+    state: str  # how fmpy's state methods spell "FMU state" (getFMUstate / getFMUState ...)
+    deserialize: str
+
+    def raw(self, method: str) -> str:
+        """The C function behind one of fmpy's methods, for the loop's readers, writers and steppers."""
+        return self.prefix + method[0].upper() + method[1:]
+
+
+_APIS = {
+    "2": _Api("fmi2", fmi2Real, "getReal", {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean",
+                                            "String": "setString"}, "FMUstate", "deSerializeFMUstate"),
+    "3": _Api("fmi3", fmi3Float64, "getFloat64", {"Real": "setFloat64", "Integer": "setInt32",
+                                                  "Boolean": "setBoolean", "String": "setString"},
+              "FMUState", "deserializeFMUState"),
+}
 
 # One extraction per FMU file and process, shared by its instances and removed at exit: a campaign
 # worker instantiates the same four FMUs hundreds of times.
@@ -93,24 +129,41 @@ class FmuInstance:
         except Exception as err:  # fmpy raises what its XML and zip readers raise
             raise FmuError(f"{name}: {self.path} has no readable modelDescription.xml: {err}") from None
         self.variables = {v.name: v for v in self.md.modelVariables}
+        self.fmi = self.md.fmiVersion[0]
+        if self.fmi not in _APIS or self.md.coSimulation is None:
+            raise FmuError(f"{name}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
+                           f"(fmiVersion {self.md.fmiVersion})")
+        self._api = _APIS[self.fmi]
         self._dir = _unzip(self.path)
-        self._slave = FMU2Slave(
-            guid=self.md.guid, unzipDirectory=self._dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name,
-        )
-        self._callbacks = self._make_callbacks()
         self._alive = False
         try:
-            self._call("instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
+            if self.fmi == "2":
+                self._slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                self._callbacks = self._make_callbacks()
+                self._call("instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
+            else:
+                self._slave = FMU3Slave(guid=self.md.instantiationToken, unzipDirectory=self._dir,
+                                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                self._call("instantiate", lambda: self._slave.instantiate(loggingOn=True, logMessage=self._log3))
             self._alive = True
             self.set_parameters(parameters or {})
-            self._call("setupExperiment", lambda: self._slave.setupExperiment(startTime=start_time,
-                                                                              stopTime=stop_time))
-            self._call("enterInitializationMode", self._slave.enterInitializationMode)
+            if self.fmi == "2":
+                self._call("setupExperiment", lambda: self._slave.setupExperiment(startTime=start_time,
+                                                                                  stopTime=stop_time))
+                self._call("enterInitializationMode", self._slave.enterInitializationMode)
+            else:
+                self._call("enterInitializationMode", lambda: self._slave.enterInitializationMode(
+                    startTime=start_time, stopTime=stop_time))
             self._call("exitInitializationMode", self._slave.exitInitializationMode)
         except BaseException:
             self.close()
             raise
+
+    def _log3(self, env, status, category, message) -> None:
+        # FMI 3.0's logger is not variadic: each instance has its own callback
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
 
     # -- names -----------------------------------------------------------------------------------
     def variable(self, name: str):
@@ -132,30 +185,33 @@ class FmuInstance:
             var = self.variable(name)
             if var.causality != "parameter":
                 raise FmuError(f"{self.name}: {name!r} is an {var.causality}, not a parameter")
-            vrs, vals = by_type.setdefault(var.type, ([], []))
+            vrs, vals = by_type.setdefault(kind(var), ([], []))
             vrs.append(var.valueReference)
             vals.append(_coerce(var, value, self.name))
-        setters = {"Real": self._slave.setReal, "Integer": self._slave.setInteger,
-                   "Boolean": self._slave.setBoolean, "String": self._slave.setString}
-        for kind, (vrs, vals) in by_type.items():
-            self._call(f"set{kind}", lambda s=setters[kind], r=vrs, v=vals: s(r, v))
+        for type_, (vrs, vals) in by_type.items():
+            method = self._api.setters[type_]
+            self._call(method, lambda s=getattr(self._slave, method), r=vrs, v=vals: s(r, v))
 
     def set_real(self, vrs: list[int], values) -> None:
-        self._call("setReal", lambda: self._slave.setReal(vrs, list(values)))
+        method = self._api.setters["Real"]
+        self._call(method, lambda: getattr(self._slave, method)(vrs, list(values)))
 
     def get_real(self, vrs: list[int]) -> np.ndarray:
-        return np.array(self._call("getReal", lambda: self._slave.getReal(vrs)))
+        method = self._api.getter
+        return np.array(self._call(method, lambda: getattr(self._slave, method)(vrs)))
 
     def reader(self, names):
-        """A function returning the current values of ``names``: one fmi2GetReal into buffers made once."""
+        """A function returning the current values of ``names``: one fmi2GetReal (fmi3GetFloat64) into
+        buffers made once."""
         vrs = self.value_references(names)
         n = len(vrs)
-        refs, buf = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)()
-        call, component = self._slave._functions["fmi2GetReal"], self._slave.component
+        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
+        call, component = self._slave._functions[self._api.raw(self._api.getter)], self._slave.component
+        extra = () if self.fmi == "2" else (n,)  # FMI 3.0 passes the number of values too
 
         def read() -> list[float]:
             seen = len(self.messages)
-            status = call(component, refs, n, buf)
+            status = call(component, refs, n, buf, *extra)
             if status > 1 or len(self.messages) != seen:
                 self._check("getReal", status, seen)
             return buf[:]
@@ -163,29 +219,34 @@ class FmuInstance:
         return read
 
     def writer(self, names):
-        """A function setting ``names`` from a sequence of floats: one fmi2SetReal, buffers made once."""
+        """A function setting ``names`` from a sequence of floats: one fmi2SetReal (fmi3SetFloat64),
+        buffers made once."""
         vrs = self.value_references(names)
         n = len(vrs)
-        refs, buf = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)()
-        call, component = self._slave._functions["fmi2SetReal"], self._slave.component
+        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
+        call, component = self._slave._functions[self._api.raw(self._api.setters["Real"])], self._slave.component
+        extra = () if self.fmi == "2" else (n,)
 
         def write(values) -> None:
             buf[:] = values
             seen = len(self.messages)
-            status = call(component, refs, n, buf)
+            status = call(component, refs, n, buf, *extra)
             if status > 1 or len(self.messages) != seen:
                 self._check("setReal", status, seen)
 
         return write
 
     def stepper(self, step_size: float):
-        """A function stepping from a given time by ``step_size``: the raw fmi2DoStep, status checked."""
-        call, component = self._slave._functions["fmi2DoStep"], self._slave.component
+        """A function stepping from a given time by ``step_size``: the raw fmi2DoStep (fmi3DoStep), status
+        checked."""
+        call, component = self._slave._functions[self._api.raw("doStep")], self._slave.component
+        flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean()]
+        extra = () if self.fmi == "2" else (*map(byref, flags), byref(fmi3Float64()))
 
         def step(t: float) -> None:
             self.time = t
             seen = len(self.messages)
-            status = call(component, t, step_size, 1)
+            status = call(component, t, step_size, 1, *extra)
             if status > 1 or len(self.messages) != seen:
                 self._check("doStep", status, seen)
             self.time = t + step_size
@@ -194,7 +255,7 @@ class FmuInstance:
 
     def _check(self, what: str, status: int, seen: int) -> None:
         if status > 1 or any(s in ("error", "fatal") for s, _ in self.messages[seen:]):
-            raise FmuError(self._describe(what, seen, f"fmi2{what[0].upper()}{what[1:]} returned "
+            raise FmuError(self._describe(what, seen, f"{self._api.prefix}{what[0].upper()}{what[1:]} returned "
                                                       f"{STATUS[status] if 0 <= status < len(STATUS) else status}"))
 
     def set(self, names, values) -> None:
@@ -213,16 +274,20 @@ class FmuInstance:
 
     # -- FMU state (rollback, warm starts) --------------------------------------------------------
     def get_state(self):
-        return self._call("getFMUstate", self._slave.getFMUstate)
+        method = f"get{self._api.state}"
+        return self._call(method, getattr(self._slave, method))
 
     def set_state(self, state) -> None:
-        self._call("setFMUstate", lambda: self._slave.setFMUstate(state))
+        method = f"set{self._api.state}"
+        self._call(method, lambda: getattr(self._slave, method)(state))
 
     def serialize_state(self, state) -> bytes:
-        return bytes(self._call("serializeFMUstate", lambda: self._slave.serializeFMUstate(state)))
+        method = f"serialize{self._api.state}"
+        return bytes(self._call(method, lambda: getattr(self._slave, method)(state)))
 
     def deserialize_state(self, data: bytes):
-        return self._call("deSerializeFMUstate", lambda: self._slave.deSerializeFMUstate(data))
+        method = self._api.deserialize
+        return self._call(method, lambda: getattr(self._slave, method)(data))
 
     # -- life cycle ------------------------------------------------------------------------------
     def close(self) -> None:
@@ -293,19 +358,19 @@ def _shared_callbacks():
 
 def _coerce(var, value, instance: str):
     try:
-        if var.type == "Real":
+        if kind(var) == "Real":
             return float(value)
-        if var.type == "Integer":
+        if kind(var) == "Integer":
             if isinstance(value, bool) or int(value) != value:
                 raise ValueError
             return int(value)
-        if var.type == "Boolean":
+        if kind(var) == "Boolean":
             if not isinstance(value, bool):
                 raise ValueError
             return value
         return str(value)
     except (TypeError, ValueError):
-        raise FmuError(f"{instance}: parameter {var.name} is {var.type}; got {value!r}") from None
+        raise FmuError(f"{instance}: parameter {var.name} is {kind(var)}; got {value!r}") from None
 
 
 def _clean(message: str) -> str:

@@ -1,4 +1,4 @@
-"""The fixed-step co-simulation master over fmpy's FMI 2.0 co-simulation API.
+"""The fixed-step co-simulation master over fmpy's FMI 2.0 and 3.0 co-simulation APIs (mixed freely).
 
 At each communication point t_k the master reads every component's outputs (and logs them), then:
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .fmu import FmuError, FmuInstance
+from .fmu import FmuError, FmuInstance, kind
 from .ssp import SspError, System
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
@@ -63,7 +63,7 @@ def _check_connections(system: System, instances: dict[str, FmuInstance]) -> Non
             raise SspError(f"{where}: the start {con.start_connector!r} is an {start.causality}, not an output")
         if end.causality != "input":
             raise SspError(f"{where}: the end {con.end_connector!r} is an {end.causality}, not an input")
-        if start.type != "Real" or end.type != "Real":
+        if kind(start) != "Real" or kind(end) != "Real":
             raise SspError(f"{where}: only Real connections are supported ({start.type} -> {end.type})")
 
 

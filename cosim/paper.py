@@ -173,7 +173,7 @@ def paper_figures(out: Path) -> list[Path]:
 GAIN_FACTORS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0)  # times the declared L behind the default gains
 
 
-def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True) -> Path:
+def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True, fmi=2) -> Path:
     """The observer's noise/convergence trade-off: its RMS error against the true disturbance in
     scenario 4 (RPD) for gains derived from L scaled by GAIN_FACTORS, with and without sensor noise."""
     from controller.observer import DEFAULT_L, levant_gains
@@ -191,7 +191,7 @@ def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True
                 gains[f"K1.{d}"], gains[f"K2.{d}"] = levant_gains(L * factor)
             sc.parameters.setdefault("controller", {}).update(gains)
             entry = run(sc, laws=["RPD"], out=out / "gain_tradeoff", algorithm=algorithm, fmu_dir=fmu_dir,
-                        progress=progress)["RPD"]
+                        progress=progress, fmi=fmi)["RPD"]
             for d in DOF:
                 errors.setdefault((d, noise), []).append((gains[f"K2.{d}"], entry["observer"]["rms"][d]))
     return tradeoff_figure(errors, 4.0 * np.array((DEFAULT_L[2], DEFAULT_L[5])),
@@ -199,22 +199,22 @@ def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True
 
 
 def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel", fmu_dir=None, progress: bool = True,
-              stop_time: float | None = None) -> Path:
+              stop_time: float | None = None, fmi=2) -> Path:
     """Run every paper scenario with its laws, then write the figures and ``tables.md``. The default is
     the loop the paper ran: read, compute, send within one sample (Gauss-Seidel, controller first)."""
     out = Path(out)
     for sc in PAPER_SCENARIOS:
-        run(sc, out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress, stop_time=stop_time)
+        run(sc, out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress, stop_time=stop_time, fmi=fmi)
         quiet = load_scenario(sc)
         quiet.name += NOISE_FREE
         quiet.parameters.setdefault("plant", {})["noise"] = False
         run(quiet, laws=["RPD"], out=out, algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
-            stop_time=stop_time)
+            stop_time=stop_time, fmi=fmi)
         real = load_scenario(sc)
         real.parameters.setdefault("plant", {}).update(REALISTIC)
         run(real, out=out / "realistic", algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
-            stop_time=stop_time)
-    gain_tradeoff(out, algorithm, fmu_dir, progress)
+            stop_time=stop_time, fmi=fmi)
+    gain_tradeoff(out, algorithm, fmu_dir, progress, fmi)
     summary = read_summary(out)
     paper_figures(out)
     tables = out / "tables.md"

@@ -20,6 +20,7 @@ from fmpy import read_model_description
 from controller.laws import LAWS
 from plant.parameters import parameter_set
 
+from .fmu import kind
 from .ssp import Component, Connection, SspError, System, relative_source, write_ssd
 
 if sys.version_info >= (3, 11):
@@ -208,14 +209,14 @@ def _model_description(fmu: str):
 @lru_cache(maxsize=32)
 def _variables(fmu: str) -> dict:
     """name -> (causality, type, unit) of an FMU's variables."""
-    return {v.name: (v.causality, v.type, v.unit if hasattr(v, "unit") else None)
+    return {v.name: (v.causality, kind(v), v.unit if hasattr(v, "unit") else None)
             for v in _model_description(fmu).modelVariables}
 
 
 def parameter_starts(fmu: str | Path) -> dict:
     """The start values of an FMU's parameters, as Python floats, ints and booleans."""
     cast = {"Real": float, "Integer": int, "Boolean": lambda x: x in (True, "true")}
-    return {v.name: cast.get(v.type, str)(v.start) for v in _model_description(str(fmu)).modelVariables
+    return {v.name: cast.get(kind(v), str)(v.start) for v in _model_description(str(fmu)).modelVariables
             if v.causality == "parameter"}
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from fmus.fmi import base_unit
+from fmus.table import base_unit
 
 from .results import write_atomically
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fmus.fmi import TableSlave, Variable, vector
+from fmus.table import TableSlave, Variable, vector
 from plant.auv import DOF_FORCES, ETA, NU, Auv, Payload, ScenarioPhysics
 from plant.parameters import VEHICLE_PARAMETERS, Vehicle, parameter_set, thruster_geometry
 from plant.sensors import Sensors
@@ -88,7 +88,7 @@ class AuvPlant(TableSlave):
 
     VARIABLES = VARIABLES
     STATE = ("auv",)
-    description = "6-DOF underwater vehicle: Fossen rigid body + hydrodynamics, sensors, scenario physics"
+    DESCRIPTION = "6-DOF underwater vehicle: Fossen rigid body + hydrodynamics, sensors, scenario physics"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

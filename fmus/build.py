@@ -1,11 +1,12 @@
-"""Build the project's FMUs: ``python -m fmus.build [OUT_DIR]``.
+"""Build the project's FMUs, FMI 2.0 into OUT_DIR and FMI 3.0 into OUT_DIR/fmi3:
+``python -m fmus.build [OUT_DIR]``.
 
-An FMU is assembled here from parts: pythonfmu's native binary (the FMI-to-Python bridge), our loader
-shim in front of it (``fmus/loader.c``), the bundle of Python modules its slave imports
-(``fmus/bundle.py``: standard library only, under a package name of its own), the model description
-its slave class writes, and its documentation. pythonfmu's own builder is not used: it copies
-pythonfmu under its generic name beside the script and insists on the installed base class, which
-would put generic top-level modules into every host again.
+An FMU is assembled here from parts: the native binary of pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0),
+the FMI-to-Python bridge; our loader shim in front of it (``fmus/loader*.c``); the bundle of Python
+modules its slave imports (``fmus/bundle.py``: standard library only, under a package name of its
+own); the model description its slave class writes; and its documentation. The builders of pythonfmu
+and pythonfmu3 are not used: they copy the runtime under its generic name beside the script and insist
+on the installed base class, which would put generic top-level modules into every host again.
 """
 
 from __future__ import annotations
@@ -40,10 +41,42 @@ class FmuRecipe:
     options: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class FmiVersion:
+    """What differs between an FMI 2.0 and an FMI 3.0 build of the same model."""
+
+    number: int
+    runtime: str  # the package whose binary bridges FMI and Python
+    adapter: str  # our module adapting the variable table to that runtime
+    base: str  # the runtime's slave base class, as the adapter module names it
+    platform: str  # folder names under binaries/: Linux, Windows
+    windows: str
+    token: str  # the model description's attribute for the build's identity
+    subfolder: str  # where the build goes, under the output folder
+
+    @property
+    def shim_sources(self) -> list[Path]:
+        return [HERE / "loader.c", HERE / f"loader_fmi{self.number}.c"]
+
+
+FMI2 = FmiVersion(2, "pythonfmu", "fmi2", "Fmi2Slave", "linux64", "win64", "guid", "")
+FMI3 = FmiVersion(3, "pythonfmu3", "fmi3", "Fmi3Slave", "x86_64-linux", "x86_64-windows", "instantiationToken",
+                  "fmi3")
+VERSIONS = {2: FMI2, 3: FMI3}
+
+
+def fmu_folder(out: str | Path, fmi: int) -> Path:
+    """Where ``build(out)`` writes the FMUs of FMI version ``fmi`` (2 or 3)."""
+    if fmi not in VERSIONS:
+        raise ValueError(f"FMI version {fmi!r}: choose 2 or 3")
+    return Path(out) / VERSIONS[fmi].subfolder
+
+
 # What every FMU declares: it runs in-process with no tool behind it (needsExecutionTool="false";
 # the Python runtime is a library dependency, loaded by the shim), and its state can be saved,
 # restored and serialised (TableSlave pickles its model objects).
-OPTIONS = {"needsExecutionTool": False, "canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+OPTIONS = {"needsExecutionTool": False, "canHandleVariableCommunicationStepSize": True,
+           "canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
 
 RECIPES = (
     FmuRecipe("AuvPlant", "fmus.auv_plant_fmu"),
@@ -52,19 +85,29 @@ RECIPES = (
     FmuRecipe("Disturbance", "fmus.disturbance_fmu"),
 )
 
-# The module pythonfmu imports by the name in resources/slavemodule.txt: one import of the bundled class.
+# The module the runtime's binary imports by the name in resources/slavemodule.txt. It composes the FMU's
+# class from the bundled model, adapter and base class, and keeps nothing else of type `type` in its
+# namespace: pythonfmu takes the class from there, pythonfmu3 by a pattern on this text.
 _SLAVE_SCRIPT = '''\
-"""{name}: the module pythonfmu loads; the model is {package}.{shell}.{name}."""
-# pythonfmu executes this file again in this module's namespace on every fmi2Instantiate, then
-# releases one reference to that namespace that it never took (PyModule_GetDict's result is
-# borrowed). Keeping one reference per execution balances it, so the namespace outlives the module.
-globals().setdefault("_namespace_references", []).append(globals())
-from {package}.{shell} import {name}  # noqa: E402, F401
+"""{name} (FMI {fmi}.0): the module {runtime} loads; the model is {package}.{shell}.{name}."""
+{preamble}from {package}.{shell_package} import {shell_module} as _model  # noqa: E402
+from {package}.fmus import {adapter} as _adapter  # noqa: E402
+
+
+class {name}(_adapter.{adapter_class}, _model.{name}, _adapter.{base}):
+    __doc__ = _model.{name}.__doc__
 '''
+# pythonfmu executes the script again in its module's namespace on every fmi2Instantiate, then releases
+# one reference to that namespace that it never took (PyModule_GetDict's result is borrowed). Keeping
+# one reference per execution balances it, so the namespace outlives the module.
+_FMI2_PREAMBLE = 'globals().setdefault("_namespace_references", []).append(globals())\n'
 
 
-def _pythonfmu_binaries() -> Path:
-    spec = importlib.util.find_spec("pythonfmu")
+def runtime_binaries(fmi: FmiVersion = FMI2) -> Path:
+    """The folder of the runtime's prebuilt binaries, one subfolder per platform."""
+    spec = importlib.util.find_spec(fmi.runtime)
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError(f"{fmi.runtime} is not installed; it is needed to build FMI {fmi.number}.0 FMUs")
     return Path(next(iter(spec.submodule_search_locations))) / "resources" / "binaries"
 
 
@@ -78,12 +121,14 @@ def python_library() -> tuple[str, str]:
     return str(Path(sysconfig.get_config_var("LIBDIR")) / soname), soname
 
 
-def compile_loader(out: Path, real_binary: str, libpython: str, soname: str) -> Path:
-    """Compile the loader shim (fmus/loader.c) that brings a libpython and forwards to ``real_binary``."""
+def compile_loader(out: Path, real_binary: str, libpython: str, soname: str, fmi: FmiVersion = FMI2,
+                   defines: dict | None = None) -> Path:
+    """Compile the loader shim (fmus/loader*.c) that brings a libpython and forwards to ``real_binary``."""
     compiled = subprocess.run(
         ["cc", "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
          f'-DLIBPYTHON="{libpython}"', f'-DLIBPYTHON_SONAME="{soname}"', f'-DREAL_BINARY="{real_binary}"',
-         str(HERE / "loader.c"), "-o", str(out), "-ldl"],
+         *(f"-D{k}={v}" for k, v in (defines or {}).items()),
+         *map(str, fmi.shim_sources), "-o", str(out), "-ldl"],
         capture_output=True, text=True,
     )
     if compiled.returncode != 0:
@@ -92,31 +137,34 @@ def compile_loader(out: Path, real_binary: str, libpython: str, soname: str) -> 
     return out
 
 
-def _describe(recipe: FmuRecipe, package: str, resources: Path, digest: str) -> tuple[bytes, bytes]:
-    """modelDescription.xml and documentation/index.html, written by the bundled slave class itself."""
+def _describe(recipe: FmuRecipe, fmi: FmiVersion, package: str, script: str, resources: Path,
+              digest: str) -> tuple[bytes, bytes, int]:
+    """modelDescription.xml, documentation/index.html and the value reference of ``time`` (FMI 3.0;
+    else -1), written by the FMU's class as the slave script composes it."""
     sys.path.insert(0, str(resources))
     try:
+        cls = getattr(importlib.import_module(script), recipe.name)
         module = importlib.import_module(f"{package}.{recipe.shell}")
-        cls = getattr(module, recipe.name)
         slave = cls(instance_name="build", resources=str(resources))
         root = slave.to_xml({**OPTIONS, **recipe.options})
     finally:
         sys.path.remove(str(resources))
-        for name in [m for m in sys.modules if m == package or m.startswith(package + ".")]:
+        for name in [m for m in sys.modules if m in (package, script) or m.startswith(package + ".")]:
             del sys.modules[name]
-    # the same code gives the same GUID: a host can tell two builds apart by it
-    root.set("guid", "{" + str(uuid.UUID(digest[:32])) + "}")
+    # the same code gives the same identity: a host can tell two builds apart by it
+    root.set(fmi.token, "{" + str(uuid.UUID(digest[:32])) + "}")
     root.set("generationTool", f"auv-cosim ({root.get('generationTool')})")
     ET.indent(root)
     xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    return xml, documentation(cls, module.__doc__ or "", root).encode()
+    return xml, documentation(cls, module.__doc__ or "", root).encode(), getattr(slave, "time_reference", -1)
 
 
 def documentation(cls, module_doc: str, root: ET.Element) -> str:
     """The FMU's documentation/index.html (FMI 2.0 section 2.1): what it is, its equations, its variables."""
     rows = []
+    fmi3 = root.get("fmiVersion").startswith("3")
     for sv in root.find("ModelVariables"):
-        typed = sv[0]
+        typed = sv if fmi3 else sv[0]
         rows.append("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in (
             sv.get("name"), sv.get("causality", "local"), typed.tag, typed.get("start", ""),
             typed.get("unit", ""), sv.get("description", ""))) + "</tr>")
@@ -131,10 +179,11 @@ table{{border-collapse:collapse;font-size:90%}}</style></head><body>
 <h1>{name}</h1>
 <p>{html.escape(module_doc.strip())}</p>
 {paragraphs}{notes}
-<p>FMI 2.0 co-simulation, SI units, radians; variable names follow the structured naming convention.
+<p>FMI {html.escape(root.get("fmiVersion"))} co-simulation, SI units, radians; variable names follow the
+structured naming convention.
 The FMU runs Python code: it needs a CPython 3.10 or newer shared library (the one it was built with,
 the same soname, or libpython3.X.so.1.0 on the library path; set AUV_COSIM_LIBPYTHON to name one)
-and nothing else. GUID {html.escape(root.get("guid"))}.</p>
+and nothing else. Build identity {html.escape(root.get("guid") or root.get("instantiationToken"))}.</p>
 <h2>Variables</h2>
 <table><tr><th>name</th><th>causality</th><th>type</th><th>start</th><th>unit</th><th>description</th></tr>
 {chr(10).join(rows)}
@@ -142,42 +191,53 @@ and nothing else. GUID {html.escape(root.get("guid"))}.</p>
 """
 
 
-def build_one(recipe: FmuRecipe, out: Path, root: Path = ROOT) -> Path:
-    bundle = collect(recipe.shell, root, recipe.name)
+def build_one(recipe: FmuRecipe, out: Path, root: Path = ROOT, fmi: FmiVersion = FMI2) -> Path:
+    bundle = collect([recipe.shell, f"fmus.{fmi.adapter}"], root, recipe.name)
     script = f"{bundle.package}_fmu"
-    binaries = _pythonfmu_binaries()
+    binaries = runtime_binaries(fmi)
     libpython, soname = python_library()
+    shell_package, _, shell_module = recipe.shell.rpartition(".")
+    text = _SLAVE_SCRIPT.format(
+        name=recipe.name, fmi=fmi.number, runtime=fmi.runtime, package=bundle.package, shell=recipe.shell,
+        shell_package=shell_package, shell_module=shell_module, adapter=fmi.adapter,
+        adapter_class=f"Fmi{fmi.number}Adapter", base=fmi.base, preamble=_FMI2_PREAMBLE if fmi is FMI2 else "")
     with tempfile.TemporaryDirectory(prefix="auv_fmu_") as tmp:
         resources = Path(tmp) / "resources"
         bundle.write(resources)
-        xml, doc = _describe(recipe, bundle.package, resources, bundle.digest)
-        real = f"{recipe.name}.pythonfmu.so"
-        shim = compile_loader(Path(tmp) / f"{recipe.name}.so", real, libpython, soname)
+        (resources / f"{script}.py").write_text(text)
+        xml, doc, time_reference = _describe(recipe, fmi, bundle.package, script, resources, bundle.digest)
+        real = f"{recipe.name}.{fmi.runtime}.so"
+        shim = compile_loader(Path(tmp) / f"{recipe.name}.so", real, libpython, soname, fmi,
+                              {"TIME_VR": time_reference} if fmi is FMI3 else None)
         path = out / f"{recipe.name}.fmu"
         staged = Path(tmp) / "fmu.zip"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
             z.writestr("documentation/index.html", doc)
-            z.write(shim, f"binaries/linux64/{recipe.name}.so")
-            z.write(binaries / "linux64" / "libpythonfmu-export.so", f"binaries/linux64/{real}")
-            z.write(binaries / "win64" / "pythonfmu-export.dll", f"binaries/win64/{recipe.name}.dll")
+            z.write(shim, f"binaries/{fmi.platform}/{recipe.name}.so")
+            z.write(binaries / fmi.platform / "libpythonfmu-export.so", f"binaries/{fmi.platform}/{real}")
+            z.write(binaries / fmi.windows / "pythonfmu-export.dll", f"binaries/{fmi.windows}/{recipe.name}.dll")
             z.writestr("resources/slavemodule.txt", script)
-            z.writestr(f"resources/{script}.py", _SLAVE_SCRIPT.format(name=recipe.name, package=bundle.package,
-                                                                      shell=recipe.shell))
+            z.writestr(f"resources/{script}.py", text)
             for rel, data in bundle.files.items():
                 z.writestr(f"resources/{bundle.package}/{rel}", data)
         shutil.move(staged, path)
     return path
 
 
-def build(out_dir: str | Path = DEFAULT_OUT, names: list[str] | None = None, root: str | Path = ROOT) -> list[Path]:
-    """Build the FMUs (all, or those named) into ``out_dir`` from the source tree at ``root``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def build(out_dir: str | Path = DEFAULT_OUT, names: list[str] | None = None, root: str | Path = ROOT,
+          versions=(2, 3)) -> list[Path]:
+    """Build the FMUs (all, or those named) of each FMI version in ``versions`` from the source tree at
+    ``root``: FMI 2.0 into ``out_dir``, FMI 3.0 into ``out_dir/fmi3``."""
     unknown = set(names or ()) - {r.name for r in RECIPES}
     if unknown:
         raise ValueError(f"unknown FMU {sorted(unknown)}; known: {[r.name for r in RECIPES]}")
-    return [build_one(r, out, Path(root)) for r in RECIPES if not names or r.name in names]
+    paths = []
+    for number in versions:
+        out = fmu_folder(out_dir, number)
+        out.mkdir(parents=True, exist_ok=True)
+        paths += [build_one(r, out, Path(root), VERSIONS[number]) for r in RECIPES if not names or r.name in names]
+    return paths
 
 
 if __name__ == "__main__":

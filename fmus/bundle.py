@@ -1,12 +1,13 @@
 """What an FMU carries of our Python code: the modules its slave imports, under a name of its own.
 
-Starting from a slave's shell module (``fmus.auv_plant_fmu``), the import statements are followed
-through the project's packages and pythonfmu's runtime; exactly those modules are bundled, so a
+Starting from a slave's shell module (``fmus.auv_plant_fmu``) and its FMI version's adapter
+(``fmus.fmi2`` or ``fmus.fmi3``), the import statements are followed through the project's packages
+and the runtime of pythonfmu or pythonfmu3; exactly those modules are bundled, so a
 module that needs numpy (``plant/dynamics.py``, the matrix reference forms) never enters an FMU.
 Every import between bundled modules is rewritten as a relative import, and the bundle sits in a
 package named after the FMU and a digest of the bundled text. Two FMUs, or two builds of one FMU
 with different code, therefore never share a module in a host process, and nothing an FMU imports
-can come from the host's own ``plant``, ``controller`` or ``pythonfmu``.
+can come from the host's own ``plant``, ``controller``, ``pythonfmu`` or ``pythonfmu3``.
 """
 
 from __future__ import annotations
@@ -18,12 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 PROJECT_PACKAGES = ("plant", "controller", "fmus")
-RUNTIME_PACKAGE = "pythonfmu"  # its slave base class and variable types; its builder stays behind
+# the FMI 2.0 and 3.0 runtimes: slave base classes and variable types; their builders stay behind
+RUNTIME_PACKAGES = ("pythonfmu", "pythonfmu3")
 # data a bundled module reads when it is first imported, as (module, glob) pairs
 DATA = {"plant.parameters": ("vehicles/*.json",)}
-# pythonfmu's __init__ imports its builder (and with it argparse, zipfile, ...): the bundle imports
+# a runtime's __init__ imports its builder (and with it argparse, zipfile, ...): the bundle imports
 # the runtime modules directly and gets this package file instead
-RUNTIME_INIT = '"""The runtime part of pythonfmu, bundled with this FMU."""\n'
+RUNTIME_INIT = '"""The runtime part of {}, bundled with this FMU."""\n'
 
 
 class BundleError(RuntimeError):
@@ -47,11 +49,12 @@ class Bundle:
 
 
 def _roots(project_root: Path) -> dict[str, Path]:
-    spec = importlib.util.find_spec(RUNTIME_PACKAGE)
-    if spec is None or not spec.submodule_search_locations:
-        raise BundleError("pythonfmu is not installed; it is needed to build the FMUs")
     roots = {p: project_root / p for p in PROJECT_PACKAGES}
-    roots[RUNTIME_PACKAGE] = Path(next(iter(spec.submodule_search_locations)))
+    for runtime in RUNTIME_PACKAGES:
+        spec = importlib.util.find_spec(runtime)
+        if spec is None or not spec.submodule_search_locations:
+            raise BundleError(f"{runtime} is not installed; it is needed to build the FMUs")
+        roots[runtime] = Path(next(iter(spec.submodule_search_locations)))
     return roots
 
 
@@ -90,11 +93,12 @@ def _rewrite(text: str, edits: list[tuple[ast.ImportFrom, str]]) -> str:
     return "".join(lines)
 
 
-def collect(shell: str, project_root: Path, name: str) -> Bundle:
-    """The bundle of the slave shell module ``shell`` (e.g. ``fmus.auv_plant_fmu``) for FMU ``name``."""
+def collect(modules: list[str], project_root: Path, name: str) -> Bundle:
+    """The bundle of ``modules`` (e.g. ``fmus.auv_plant_fmu``, ``fmus.fmi3``) and what they import, for
+    FMU ``name``."""
     roots = _roots(project_root)
     files: dict[str, bytes] = {}
-    pending, seen = [shell], set()
+    pending, seen = list(modules), set()
     while pending:
         module = pending.pop()
         if module in seen:
@@ -107,7 +111,7 @@ def collect(shell: str, project_root: Path, name: str) -> Bundle:
         # the packages a module lives in are imported before it
         parents = module.split(".")[:-1]
         pending += [".".join(parents[: i + 1]) for i in range(len(parents))]
-        text = RUNTIME_INIT if module == RUNTIME_PACKAGE else path.read_text()
+        text = RUNTIME_INIT.format(module) if module in RUNTIME_PACKAGES else path.read_text()
         tree = ast.parse(text, filename=str(path))
         edits = []
         for node in ast.walk(tree):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from controller.disturbance import FORCES, Pulse, PulseTrain
-from fmus.fmi import TableSlave, Variable, vector
+from fmus.table import TableSlave, Variable, vector
 
 SLOTS = 10
 OUT = [f"w.{f}" for f in FORCES]
@@ -28,7 +28,7 @@ class Disturbance(TableSlave):
 
     VARIABLES = VARIABLES
     STATE = ("train", "start_time")
-    description = "Train of smooth body-frame force/moment pulses (scenario 4's stick pushes)"
+    DESCRIPTION = "Train of smooth body-frame force/moment pulses (scenario 4's stick pushes)"
 
     def initialize(self):
         # every slot is validated under its own name; a zero amplitude just contributes nothing

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import math
 
-from pythonfmu.enums import Fmi2Status
-
 from controller.laws import LAWS, Controller, Gains
 from controller.nominal import NominalModel
 from controller.observer import DEFAULT_L, SCHEMES, StaObserver, resolve_gains
-from fmus.fmi import TableSlave, Variable, vector
+from fmus.table import TableSlave, Variable, vector
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
 FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -92,7 +90,7 @@ class StaController(TableSlave):
 
     VARIABLES = VARIABLES
     STATE = ("controller",)
-    description = "Super-twisting disturbance observer with PD, PID, RPD, BS and RBS laws (earth frame)"
+    DESCRIPTION = "Super-twisting disturbance observer with PD, PID, RPD, BS and RBS laws (earth frame)"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -115,7 +113,7 @@ class StaController(TableSlave):
         K1s, K2s, shortfalls = resolve_gains(DOFS, self.get(names("L")), self.get(names("K1")),
                                              self.get(names("K2")), controlled)
         for text in shortfalls:
-            self.log(f"{self.modelName} '{self.instance_name}': {text}", Fmi2Status.warning)
+            self.report(text, "warning")
         observer = StaObserver(K1s, K2s, self.get(names("Gamma")), h=Ts,
                                scheme=SCHEMES[scheme], substeps=int(v["observer.substeps"]))
         self.controller = Controller(

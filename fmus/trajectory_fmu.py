@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from controller.trajectory import DEFAULT_WAYPOINTS, DOFS, Reference
-from fmus.fmi import TableSlave, Variable, vector
+from fmus.table import TableSlave, Variable, vector
 
 SLOTS = 8  # waypoints per DOF
 POSE_UNITS = dict(zip(DOFS, ["m"] * 3 + ["rad"] * 3))
@@ -35,7 +35,7 @@ class Trajectory(TableSlave):
 
     VARIABLES = VARIABLES
     STATE = ("reference", "start_time")
-    description = "Minimum-jerk (C2) waypoint references for eta_d, eta_d_dot, eta_d_ddot"
+    DESCRIPTION = "Minimum-jerk (C2) waypoint references for eta_d, eta_d_dot, eta_d_ddot"
 
     def initialize(self):
         waypoints = {}

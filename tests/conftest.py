@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -10,9 +12,23 @@ from fmus.build import build
 
 
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory) -> dict:
+def fmu_build(tmp_path_factory) -> Path:
+    """The build folder: FMI 2.0 FMUs, and FMI 3.0 ones in its fmi3/."""
     out = tmp_path_factory.mktemp("fmus")
-    return {p.stem: p for p in build(out)}
+    build(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def fmus(fmu_build) -> dict:
+    """The FMI 2.0 FMUs by model name."""
+    return {p.stem: p for p in sorted(fmu_build.glob("*.fmu"))}
+
+
+@pytest.fixture(scope="session")
+def fmus3(fmu_build) -> dict:
+    """The FMI 3.0 FMUs by model name."""
+    return {p.stem: p for p in sorted((fmu_build / "fmi3").glob("*.fmu"))}
 
 
 def parameter_values(instance: FmuInstance, overrides: dict) -> dict:

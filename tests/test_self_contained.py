@@ -19,7 +19,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from cosim.fmu import FmuInstance, _shared_callbacks, _unzip
-from fmus.build import _pythonfmu_binaries, build
+from fmus.build import build, runtime_binaries
 
 from .hosts import (
     HOST_CASES,
@@ -122,7 +122,7 @@ def test_two_builds_with_different_code_run_side_by_side_each_its_own(fmus, tmp_
     line = "x = self.advance(self.x, [t + d for t, d in zip(commanded, w)], n, h)"
     assert line in text
     auv.write_text(text.replace(line, line.replace("[t + d for", "[2.0 * (t + d) for")))
-    [variant] = build(tmp_path / "variant", ["AuvPlant"], root=tree)
+    [variant] = build(tmp_path / "variant", ["AuvPlant"], root=tree, versions=(2,))
     assert read_model_description(str(variant)).guid != read_model_description(str(fmus["AuvPlant"])).guid
     params = {"noise": False, "B": 28.0 * 9.81}
     with FmuInstance(fmus["AuvPlant"], "original", params) as a, FmuInstance(variant, "variant", params) as b:
@@ -242,7 +242,7 @@ def test_fmpy_simulate_with_an_invalid_parameter_fails_with_the_message(fmus):
 # -- what pythonfmu's binary needs of Python ---------------------------------------------------------
 def test_pythonfmu_binary_calls_only_the_stable_abi():
     stable = pytest.importorskip("test.test_stable_abi_ctypes", reason="this Python ships no stable-ABI list")
-    listed = subprocess.run(["nm", "-D", "--undefined-only", str(_pythonfmu_binaries() / "linux64" /
+    listed = subprocess.run(["nm", "-D", "--undefined-only", str(runtime_binaries() / "linux64" /
                                                                     "libpythonfmu-export.so")],
                             capture_output=True, text=True, check=True).stdout
     used = sorted({line.split()[-1] for line in listed.splitlines() if re.search(r"\b_?Py", line)})

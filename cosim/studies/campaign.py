@@ -340,12 +340,12 @@ def fmu_guids(fmu_dir: Path) -> dict[str, str]:
 
 def run_campaign(campaign: Campaign, out: str | Path, fmu_dir: str | Path | None = None, workers: int | None = None,
                  scheduler: str | None = None, serial: bool = False, progress: bool = True,
-                 keep_failed: bool = False, restart: bool = False) -> Path:
+                 keep_failed: bool = False, restart: bool = False, fmi=2) -> Path:
     """Run what ``out``'s store does not hold yet (and, unless ``keep_failed``, what failed there);
     export ``results.csv``; return its path."""
     from ..api import ensure_fmus
 
-    fmu_dir = ensure_fmus(fmu_dir)
+    fmu_dir = ensure_fmus(fmu_dir, fmi)
     check_parameters(campaign, fmu_dir)
     out = Path(out)
     draws = campaign.draws()

@@ -213,7 +213,7 @@ def default_gains(tuning: Tuning, fmu_dir: Path) -> dict:
 
 
 def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, scheduler=None, serial=False,
-               progress: bool = True) -> Path:
+               progress: bool = True, fmi=2) -> Path:
     """Search to the trial budget (continuing what ``out`` holds), then evaluate the front and the
     defaults on the held-out draws and write the outputs; returns report.md."""
     import optuna
@@ -221,7 +221,7 @@ def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, sche
     from ..api import ensure_fmus
     from .campaign import check_parameters
 
-    fmu_dir = ensure_fmus(fmu_dir)
+    fmu_dir = ensure_fmus(fmu_dir, fmi)
     check_parameters(tuning.campaign, fmu_dir)
     check_gains(tuning, fmu_dir)
     out = Path(out)

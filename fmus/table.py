@@ -1,15 +1,19 @@
-"""The one FMI shell every FMU here shares: a variable table declared as data.
+"""The one FMI shell every FMU here shares, for either FMI version: a variable table declared as data.
 
-A slave lists its variables once (``VARIABLES``); this module registers them with pythonfmu, keeps
-their values in ``self.v`` and writes a model description that strict importers accept: SI units
-with base-unit exponents, min/max, output dependencies and the InitialUnknowns pythonfmu omits.
+A model lists its variables once (``VARIABLES``); this module keeps their values in ``self.v``, runs
+the FMI state machine, guards every entry point and writes the parts of the model description both
+versions share: SI units with base-unit exponents, min/max, output dependencies. The FMI-version
+specific parts (registering the variables with pythonfmu or pythonfmu3, the names and signatures of
+their entry points, their model-description dialects) are the adapters ``fmus/fmi2.py`` and
+``fmus/fmi3.py``; an FMU's class is one adapter, the model and the adapter's pythonfmu base class.
 
 No exception crosses the FMI boundary. pythonfmu's binary turns one into fmi2Fatal and then releases
-the instance's Python references twice, so a later instantiation crashes the host. Every entry point
-pythonfmu calls is therefore guarded here: a bad value reference, a call in the wrong state, a model
-that cannot go on are logged with status error, naming the variable and value at fault, and the
-call returns what FMI allows (values of NaN, a refused step). The loader shim (``fmus/loader.c``)
-turns a call during which an error was logged into fmi2Error for the host.
+the instance's Python references twice, so a later instantiation crashes the host; pythonfmu3's
+turns one into fmi3Fatal. Every entry point is therefore guarded here: a bad value reference, a
+call in the wrong state, a model that cannot go on are logged with status error, naming the
+variable and value at fault, and the call returns what FMI allows (values of NaN, a refused step).
+The loader shim (``fmus/loader.c``) turns a call during which an error was logged into an error
+status for the host.
 """
 
 from __future__ import annotations
@@ -19,11 +23,6 @@ import pickle
 import re
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
-
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Boolean, Integer, Real
 
 # SI base-unit exponents (and factor) of the unit tokens we use, FMI 2.0 BaseUnit attributes.
 _BASE = {
@@ -35,7 +34,7 @@ _BASE = {
     "deg": ({"rad": 1}, math.pi / 180.0),
 }
 _KINDS = {bool: "Boolean", int: "Integer", float: "Real"}
-_CLASSES = {"Boolean": Boolean, "Integer": Integer, "Real": Real}
+KINDS = tuple(_KINDS.values())
 
 
 def base_unit(unit: str) -> tuple[dict[str, int], float]:
@@ -86,42 +85,43 @@ class CallRefused(Exception):
     """An FMI call that the standard does not allow here (wrong state, bad reference or value)."""
 
 
-class TableSlave(Fmi2Slave):
-    """pythonfmu slave whose variables come from the class attribute ``VARIABLES``.
+class TableSlave:
+    """The FMU behaviour of a model whose variables come from the class attribute ``VARIABLES``.
 
     Subclasses implement ``initialize()`` and ``step(t, h)`` and raise ``ValueError`` with a message
     naming the bad variable; any exception is logged with status error, and every later doStep is
     refused, so the host sees the failure, reads why, and can still free the instance.
+
+    An adapter (``fmus/fmi2.py``, ``fmus/fmi3.py``) precedes the model in the method resolution order
+    and its pythonfmu base class follows it. The adapter provides ``declare(vr, row)`` (register one
+    row with its pythonfmu), ``emit(msg, level)`` (log with status ok, warning or error) and the
+    version's entry-point names.
     """
 
     VARIABLES: tuple[Variable, ...] = ()
-    STATE: tuple[str, ...] = ()  # attributes holding the model's state, for fmi2Get/SetFMUstate
+    DESCRIPTION = ""  # the model description's one-line description
+    STATE: tuple[str, ...] = ()  # attributes holding the model's state, for get/set FMU state
     # Do outputs depend on the inputs of the same communication point? (No for all our FMUs: each
     # computes its outputs inside do_step, so masters can step them in any order.)
     DIRECT_FEEDTHROUGH = False
-    DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=70.0, step_size=0.05)
+    DEFAULT_EXPERIMENT = dict(start_time=0.0, stop_time=70.0, step_size=0.05)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.default_experiment = self.DEFAULT_EXPERIMENT
+        self.description = self.DESCRIPTION or None
         self.failure: str | None = None
         self.phase = "instantiated"  # -> initialization -> stepping -> terminated
         self.start_time = 0.0
         self.v: dict[str, float | int | bool] = {}
-        # value reference -> variable row, per type (pythonfmu numbers the variables in order)
+        # value reference -> variable row, per kind (the variables are numbered in table order)
         self._rows = dict(enumerate(self.VARIABLES))
-        self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind}
-                       for kind in _CLASSES}
+        self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind} for kind in KINDS}
         # what may still be set once initialised: inputs, not parameters
         self._inputs = {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality == "input"}
                         for kind, names in self._names.items()}
-        for row in self.VARIABLES:
+        for vr, row in self._rows.items():
             self.v[row.name] = row.start
-            extra = {"variability": Fmi2Variability.fixed} if row.causality == "parameter" else {}
-            self.register_variable(_CLASSES[row.kind](
-                row.name, causality=Fmi2Causality[row.causality], description=row.description or None,
-                getter=lambda n=row.name: self.v[n], setter=lambda x, n=row.name: self.v.__setitem__(n, x),
-                **extra))
+            self.declare(vr, row)
 
     # -- what a model implements ---------------------------------------------------------------------
     def initialize(self) -> None:
@@ -137,27 +137,27 @@ class TableSlave(Fmi2Slave):
     def put(self, names, values) -> None:
         self.v.update(zip(names, map(float, values)))
 
-    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None, debug=None):
-        # pythonfmu hands the text to the FMI logger as a printf format: a literal % must be doubled
-        super().log(msg.replace("%", "%%"), status, category)
+    def report(self, msg: str, level: str = "ok") -> None:
+        """Log ``msg`` for this instance with status ``level`` (ok, warning or error)."""
+        self.emit(f"{self.modelName} '{self.instance_name}': {msg}", level)
 
-    # -- the FMI entry points pythonfmu calls ----------------------------------------------------------
+    # -- the FMI calls, for the adapters -------------------------------------------------------------
     def _refuse(self, call: str, err: BaseException) -> None:
         """Log why a call failed, with status error; the instance stays freeable."""
         text = str(err) if isinstance(err, (CallRefused, ValueError, ArithmeticError)) else \
             f"{type(err).__name__}: {err}"
-        self.log(f"{self.modelName} '{self.instance_name}': {call}: {text}", Fmi2Status.error)
+        self.report(f"{call}: {text}", "error")
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def _start(self, start_time, call: str = "setupExperiment") -> None:
         try:
             if self.phase != "instantiated":
-                raise CallRefused(f"setupExperiment is allowed only before enterInitializationMode "
+                raise CallRefused(f"the start time can be set only before enterInitializationMode "
                                   f"(the instance is in {self.phase})")
             if not math.isfinite(start_time):
                 raise CallRefused(f"start time {start_time!r} is not finite")
             self.start_time = float(start_time)
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
-            self._refuse("setupExperiment", err)
+            self._refuse(call, err)
 
     def enter_initialization_mode(self):
         try:
@@ -178,7 +178,8 @@ class TableSlave(Fmi2Slave):
             self.failure = f"exitInitializationMode: {err}"
             self._refuse("exitInitializationMode", err)
 
-    def do_step(self, current_time, step_size):
+    def _step(self, current_time, step_size) -> bool:
+        """One doStep; False (with the reason logged) if it was refused or failed."""
         try:
             if self.phase != "stepping":
                 raise CallRefused(f"doStep is allowed only after exitInitializationMode (the instance is in "
@@ -215,7 +216,7 @@ class TableSlave(Fmi2Slave):
                               f"(the instance is in {self.phase})") from None
 
     def _get(self, call: str, kind: str, vrs, cast, missing) -> list:
-        # pythonfmu reads back exactly len(vrs) items: on failure they are `missing`
+        # the binaries read back exactly len(vrs) items: on failure they are `missing`
         try:
             v = self.v
             return [cast(v[n]) for n in self._lookup(self._names[kind], kind, vrs)]
@@ -224,37 +225,20 @@ class TableSlave(Fmi2Slave):
             return [missing] * len(vrs)
 
     def _set(self, call: str, kind: str, vrs, values) -> None:
-        # values arrive from pythonfmu's binary already typed (C doubles, ints, booleans)
+        # values arrive from the binaries already typed (C doubles, ints, booleans)
         try:
             table = self._inputs[kind] if self.phase in ("stepping", "terminated") else self._names[kind]
-            self.v.update(zip(self._lookup(table, kind, vrs), values))
+            names = self._lookup(table, kind, vrs)
+            if len(values) != len(names):
+                raise CallRefused(f"{len(names)} value references but {len(values)} values")
+            self.v.update(zip(names, values))
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse(call, err)
 
-    def get_real(self, vrs):
-        return self._get("getReal", "Real", vrs, float, math.nan)
-
-    def get_integer(self, vrs):
-        return self._get("getInteger", "Integer", vrs, int, 0)
-
-    def get_boolean(self, vrs):
-        return self._get("getBoolean", "Boolean", vrs, bool, False)
-
-    def get_string(self, vrs):
-        self._refuse("getString", CallRefused(f"{self.modelName} has no String variables"))
-        return [""] * len(vrs)
-
-    def set_real(self, vrs, values):
-        self._set("setReal", "Real", vrs, values)
-
-    def set_integer(self, vrs, values):
-        self._set("setInteger", "Integer", vrs, values)
-
-    def set_boolean(self, vrs, values):
-        self._set("setBoolean", "Boolean", vrs, values)
-
-    def set_string(self, vrs, values):
-        self._refuse("setString", CallRefused(f"{self.modelName} has no String variables"))
+    def _refuse_kind(self, call: str, kind: str, vrs, missing=0) -> list:
+        """Refuse a call on a type this FMU has no variables of; ``missing`` per value asked for."""
+        self._refuse(call, CallRefused(f"{self.modelName} has no {kind} variables"))
+        return [missing] * len(vrs)
 
     # FMU state: the variable values, the phase and failure and the model objects, pickled. pythonfmu's
     # default copies only the variables, which would lose the integrator, observer and RNG states.
@@ -262,7 +246,7 @@ class TableSlave(Fmi2Slave):
         try:
             return pickle.dumps({a: getattr(self, a, None) for a in ("v", "failure", "phase") + self.STATE})
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
-            self._refuse("getFMUstate", err)
+            self._refuse("getFMUState", err)
             return b""
 
     def _set_fmu_state(self, state):
@@ -275,7 +259,7 @@ class TableSlave(Fmi2Slave):
             for name, value in restored.items():
                 setattr(self, name, value)
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
-            self._refuse("setFMUstate", err)
+            self._refuse("setFMUState", err)
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
@@ -286,8 +270,10 @@ class TableSlave(Fmi2Slave):
         return bytes(state) if isinstance(state, (bytes, bytearray)) else b""
 
     # -- the model description -------------------------------------------------------------------------
-    def to_xml(self, model_options=None) -> Element:
-        root = super().to_xml(model_options or {})
+    def describe(self, root: Element, typed) -> tuple[list[int], list[int]]:
+        """Complete the model description ``root`` a pythonfmu wrote: unit definitions, units and bounds
+        on each variable (``typed(element)``: the element that carries them) and its starts written to
+        round-trip. Returns the value references of the outputs and of the inputs."""
         rows = {var.name: var for var in self.VARIABLES}
         units = sorted({var.unit for var in self.VARIABLES if var.unit})
         if units:
@@ -301,28 +287,21 @@ class TableSlave(Fmi2Slave):
             position = list(root).index(root.find("CoSimulation")) + 1
             root.insert(position, defs)
         outputs, inputs = [], []
-        for index, sv in enumerate(root.find("ModelVariables"), start=1):
-            row = rows[sv.get("name")]
-            typed = sv[0]
-            if row.unit and typed.tag == "Real":
-                typed.set("unit", row.unit)
+        for sv in root.find("ModelVariables"):
+            row = rows.get(sv.get("name"))
+            if row is None:
+                continue
+            element = typed(sv)
+            if row.unit and row.kind == "Real":
+                element.set("unit", row.unit)
+            if element.get("start") is not None and row.kind == "Real":
+                element.set("start", repr(float(row.start)))
             for bound in ("min", "max"):
                 if getattr(row, bound) is not None:
-                    typed.set(bound, repr(float(getattr(row, bound))))
+                    element.set(bound, repr(float(getattr(row, bound))))
+            vr = int(sv.get("valueReference"))
             if row.causality == "output":
-                outputs.append(index)
+                outputs.append(vr)
             elif row.causality == "input":
-                inputs.append(index)
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        if outputs:
-            deps = " ".join(map(str, inputs)) if self.DIRECT_FEEDTHROUGH else ""
-            out_node = SubElement(structure, "Outputs")
-            init_node = SubElement(structure, "InitialUnknowns")
-            for i in outputs:
-                SubElement(out_node, "Unknown", {"index": str(i), "dependencies": deps})
-                # Initial outputs are computed from the parameters (and start inputs) in
-                # exitInitializationMode: dependencies omitted = may depend on all of them.
-                SubElement(init_node, "Unknown", {"index": str(i)})
-        return root
+                inputs.append(vr)
+        return outputs, inputs

@@ -1,0 +1,304 @@
+/* Loader shim, FMI 3.0 half (see loader.c for the Python half).
+ *
+ * As for FMI 2.0 (loader_fmi2.c), each instance is wrapped: pythonfmu3's binary logs to the shim, the
+ * shim passes warnings and errors to the host always and other messages when the host enabled debug
+ * logging, and a call returns the worse of the status pythonfmu3 returned and the status logged
+ * during it. Beyond that, the shim makes up for pythonfmu3 0.3's binary where it breaks FMI 3.0:
+ *
+ * - Functions it does not implement throw a C++ exception out of a C function, which aborts the host
+ *   (Float32/Int8/.../UInt32, Binary, Clock access, variable dependencies, adjoint derivatives,
+ *   clock intervals and shifts, scheduled execution). Those, and the model-exchange and
+ *   configuration-mode functions a co-simulation FMU without structural parameters has no use for,
+ *   are answered here with fmi3Error and a message naming the function.
+ * - Its fmi3EnterInitializationMode drops the start time: the shim sets the independent variable
+ *   first (value reference TIME_VR, given at build time), which our FMI 3.0 adapter (fmus/fmi3.py)
+ *   takes as the start time, as FMI 2.0's fmi2SetupExperiment gives it.
+ * - Its fmi3DoStep never writes eventHandlingNeeded and earlyReturn: the shim sets them to false.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <dlfcn.h>
+
+#include "fmi3FunctionTypes.h"
+#include "loader.h"
+
+#ifndef TIME_VR
+#error "build with -DTIME_VR=<value reference of the independent variable>"
+#endif
+
+/* One instance as the host sees it. */
+typedef struct {
+    fmi3Instance inner;            /* pythonfmu3's */
+    fmi3InstanceEnvironment env;   /* the host's */
+    fmi3LogMessageCallback log;    /* the host's logger, may be NULL */
+    fmi3Status worst;              /* the worst status logged during the current call */
+    int logging;                   /* fmi3SetDebugLogging's loggingOn */
+    size_t n_categories;
+    char **categories;
+} Instance;
+
+static int wanted(const Instance *in, fmi3Status status, fmi3String category) {
+    if (status >= fmi3Warning) return 1;
+    if (!in->logging) return 0;
+    if (in->n_categories == 0) return 1;
+    for (size_t i = 0; i < in->n_categories; i++)
+        if (category && strcmp(category, in->categories[i]) == 0) return 1;
+    return 0;
+}
+
+static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
+    Instance *in = (Instance *)env;
+    if (status > in->worst) in->worst = status;
+    if (in->log && wanted(in, status, category)) in->log(in->env, status, category, message ? message : "");
+}
+
+static fmi3Status escalate(fmi3Status returned, fmi3Status logged) {
+    return (logged == fmi3Warning || logged == fmi3Error) && logged > returned ? logged : returned;
+}
+
+static void forget_categories(Instance *in) {
+    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
+    free(in->categories);
+    in->categories = NULL;
+    in->n_categories = 0;
+}
+
+#define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
+/* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
+#define FORWARD(name, params, args)                                                  \
+    EXPORT fmi3Status name params {                                                  \
+        Instance *in = (Instance *)c;                                                \
+        if (!in) return fmi3Error;                                                   \
+        RESOLVE(name);                                                               \
+        if (!f) return fmi3Error;                                                    \
+        in->worst = fmi3OK;                                                          \
+        fmi3Status status = f args;                                                  \
+        return escalate(status, in->worst);                                          \
+    }
+/* answer a call this FMU does not support, saying so */
+#define REFUSE(name, params, why)                                                    \
+    EXPORT fmi3Status name params {                                                  \
+        Instance *in = (Instance *)c;                                                \
+        if (in && in->log) in->log(in->env, fmi3Error, "logStatusError", #name ": " why); \
+        return fmi3Error;                                                            \
+    }
+
+EXPORT const char *fmi3GetVersion(void) { return "3.0"; }
+
+EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                                fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                                fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                                const fmi3ValueReference required[], size_t nRequired,
+                                                fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
+                                                fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)intermediateUpdate; /* the FMU declares no intermediate update */
+    if (!load()) {
+        if (logMessage) logMessage(env, fmi3Error, "logStatusError", problem);
+        return NULL;
+    }
+    RESOLVE(fmi3InstantiateCoSimulation);
+    Instance *in = calloc(1, sizeof *in);
+    if (!in || !f) {
+        free(in);
+        return NULL;
+    }
+    in->env = env;
+    in->log = logMessage;
+    in->logging = loggingOn;
+    in->inner = f(instanceName, instantiationToken, resourcePath, visible, fmi3True, eventModeUsed,
+                  earlyReturnAllowed, required, nRequired, in, relay, NULL);
+    if (!in->inner) {
+        free(in);
+        return NULL;
+    }
+    instance_born();
+    return in;
+}
+
+static fmi3Instance refuse_instantiation(fmi3String kind, fmi3InstanceEnvironment env, fmi3LogMessageCallback log) {
+    if (log) {
+        char text[256];
+        snprintf(text, sizeof text, "this FMU is for co-simulation only; %s is not supported", kind);
+        log(env, fmi3Error, "logStatusError", text);
+    }
+    return NULL;
+}
+
+EXPORT fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                                 fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    return refuse_instantiation("model exchange", env, logMessage);
+}
+
+EXPORT fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                                      fmi3String resourcePath, fmi3Boolean visible,
+                                                      fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
+                                                      fmi3LogMessageCallback logMessage,
+                                                      fmi3ClockUpdateCallback clockUpdate,
+                                                      fmi3LockPreemptionCallback lockPreemption,
+                                                      fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    return refuse_instantiation("scheduled execution", env, logMessage);
+}
+
+EXPORT void fmi3FreeInstance(fmi3Instance c) {
+    Instance *in = (Instance *)c;
+    if (!in || !real) return;
+    RESOLVE(fmi3FreeInstance);
+    if (f) f(in->inner);
+    forget_categories(in);
+    free(in);
+    instance_freed();
+}
+
+EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[]) {
+    Instance *in = (Instance *)c;
+    if (!in) return fmi3Error;
+    forget_categories(in);
+    in->logging = on;
+    if (n > 0 && cat) {
+        in->categories = calloc(n, sizeof *in->categories);
+        if (!in->categories) return fmi3Error;
+        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
+        in->n_categories = n;
+    }
+    return fmi3OK;
+}
+
+EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                              fmi3Float64 startTime, fmi3Boolean stopTimeDefined,
+                                              fmi3Float64 stopTime) {
+    Instance *in = (Instance *)c;
+    if (!in) return fmi3Error;
+    static fmi3SetFloat64TYPE *set = NULL;
+    if (!set) set = (fmi3SetFloat64TYPE *)dlsym(real, "fmi3SetFloat64");
+    RESOLVE(fmi3EnterInitializationMode);
+    if (!f || !set) return fmi3Error;
+    in->worst = fmi3OK;
+    const fmi3ValueReference time = TIME_VR;
+    fmi3Status status = set(in->inner, &time, 1, &startTime, 1);
+    fmi3Status entered = f(in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
+    return escalate(entered > status ? entered : status, in->worst);
+}
+
+EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
+                             fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                             fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    Instance *in = (Instance *)c;
+    if (!in) return fmi3Error;
+    RESOLVE(fmi3DoStep);
+    if (!f) return fmi3Error;
+    fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
+    fmi3Float64 reached = t;
+    in->worst = fmi3OK;
+    fmi3Status status = f(in->inner, t, h, noSetPrior, &event, &terminate, &early, &reached);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False; /* no event mode */
+    if (earlyReturn) *earlyReturn = fmi3False;                 /* never returns early */
+    if (terminateSimulation) *terminateSimulation = terminate;
+    if (lastSuccessfulTime) *lastSuccessfulTime = reached;
+    return escalate(status, in->worst);
+}
+
+FORWARD(fmi3ExitInitializationMode, (fmi3Instance c), (in->inner))
+FORWARD(fmi3EnterEventMode, (fmi3Instance c), (in->inner))
+FORWARD(fmi3EnterStepMode, (fmi3Instance c), (in->inner))
+FORWARD(fmi3Terminate, (fmi3Instance c), (in->inner))
+FORWARD(fmi3Reset, (fmi3Instance c), (in->inner))
+
+#define VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T v[], size_t nv)
+#define CONST_VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const T v[], size_t nv)
+#define VALUE_ARGS (in->inner, vr, nvr, v, nv)
+FORWARD(fmi3GetFloat64, VALUES(fmi3Float64), VALUE_ARGS)
+FORWARD(fmi3GetInt32, VALUES(fmi3Int32), VALUE_ARGS)
+FORWARD(fmi3GetInt64, VALUES(fmi3Int64), VALUE_ARGS)
+FORWARD(fmi3GetUInt64, VALUES(fmi3UInt64), VALUE_ARGS)
+FORWARD(fmi3GetBoolean, VALUES(fmi3Boolean), VALUE_ARGS)
+FORWARD(fmi3GetString, VALUES(fmi3String), VALUE_ARGS)
+FORWARD(fmi3SetFloat64, CONST_VALUES(fmi3Float64), VALUE_ARGS)
+FORWARD(fmi3SetInt32, CONST_VALUES(fmi3Int32), VALUE_ARGS)
+FORWARD(fmi3SetInt64, CONST_VALUES(fmi3Int64), VALUE_ARGS)
+FORWARD(fmi3SetUInt64, CONST_VALUES(fmi3UInt64), VALUE_ARGS)
+FORWARD(fmi3SetBoolean, CONST_VALUES(fmi3Boolean), VALUE_ARGS)
+FORWARD(fmi3SetString, CONST_VALUES(fmi3String), VALUE_ARGS)
+
+#define NO_SUCH_TYPE "this FMU has no variables of this type"
+REFUSE(fmi3GetFloat32, VALUES(fmi3Float32), NO_SUCH_TYPE)
+REFUSE(fmi3GetInt8, VALUES(fmi3Int8), NO_SUCH_TYPE)
+REFUSE(fmi3GetUInt8, VALUES(fmi3UInt8), NO_SUCH_TYPE)
+REFUSE(fmi3GetInt16, VALUES(fmi3Int16), NO_SUCH_TYPE)
+REFUSE(fmi3GetUInt16, VALUES(fmi3UInt16), NO_SUCH_TYPE)
+REFUSE(fmi3GetUInt32, VALUES(fmi3UInt32), NO_SUCH_TYPE)
+REFUSE(fmi3SetFloat32, CONST_VALUES(fmi3Float32), NO_SUCH_TYPE)
+REFUSE(fmi3SetInt8, CONST_VALUES(fmi3Int8), NO_SUCH_TYPE)
+REFUSE(fmi3SetUInt8, CONST_VALUES(fmi3UInt8), NO_SUCH_TYPE)
+REFUSE(fmi3SetInt16, CONST_VALUES(fmi3Int16), NO_SUCH_TYPE)
+REFUSE(fmi3SetUInt16, CONST_VALUES(fmi3UInt16), NO_SUCH_TYPE)
+REFUSE(fmi3SetUInt32, CONST_VALUES(fmi3UInt32), NO_SUCH_TYPE)
+REFUSE(fmi3GetBinary, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, size_t sizes[], fmi3Binary v[],
+       size_t nv), NO_SUCH_TYPE)
+REFUSE(fmi3SetBinary, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t sizes[],
+       const fmi3Binary v[], size_t nv), NO_SUCH_TYPE)
+REFUSE(fmi3GetClock, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock v[]), NO_SUCH_TYPE)
+REFUSE(fmi3SetClock, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock v[]), NO_SUCH_TYPE)
+
+FORWARD(fmi3GetFMUState, (fmi3Instance c, fmi3FMUState *s), (in->inner, s))
+FORWARD(fmi3SetFMUState, (fmi3Instance c, fmi3FMUState s), (in->inner, s))
+FORWARD(fmi3FreeFMUState, (fmi3Instance c, fmi3FMUState *s), (in->inner, s))
+FORWARD(fmi3SerializedFMUStateSize, (fmi3Instance c, fmi3FMUState s, size_t *n), (in->inner, s, n))
+FORWARD(fmi3SerializeFMUState, (fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n), (in->inner, s, b, n))
+FORWARD(fmi3DeserializeFMUState, (fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s),
+        (in->inner, b, n, s))
+
+#define NOT_PROVIDED "not provided by this FMU (its model description declares no such capability)"
+REFUSE(fmi3GetNumberOfVariableDependencies, (fmi3Instance c, fmi3ValueReference vr, size_t *n), NOT_PROVIDED)
+REFUSE(fmi3GetVariableDependencies, (fmi3Instance c, fmi3ValueReference dependent, size_t elementOfDependent[],
+       fmi3ValueReference independents[], size_t elementOfIndependents[], fmi3DependencyKind kinds[], size_t n),
+       NOT_PROVIDED)
+REFUSE(fmi3GetDirectionalDerivative, (fmi3Instance c, const fmi3ValueReference unknowns[], size_t nu,
+       const fmi3ValueReference knowns[], size_t nk, const fmi3Float64 seed[], size_t ns, fmi3Float64 sens[],
+       size_t nsens), NOT_PROVIDED)
+REFUSE(fmi3GetAdjointDerivative, (fmi3Instance c, const fmi3ValueReference unknowns[], size_t nu,
+       const fmi3ValueReference knowns[], size_t nk, const fmi3Float64 seed[], size_t ns, fmi3Float64 sens[],
+       size_t nsens), NOT_PROVIDED)
+REFUSE(fmi3GetOutputDerivatives, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 order[],
+       fmi3Float64 v[], size_t nv), NOT_PROVIDED)
+REFUSE(fmi3EnterConfigurationMode, (fmi3Instance c), "this FMU has no structural parameters")
+REFUSE(fmi3ExitConfigurationMode, (fmi3Instance c), "this FMU has no structural parameters")
+REFUSE(fmi3GetIntervalDecimal, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 intervals[],
+       fmi3IntervalQualifier q[]), "this FMU has no clocks")
+REFUSE(fmi3GetIntervalFraction, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
+       fmi3UInt64 resolutions[], fmi3IntervalQualifier q[]), "this FMU has no clocks")
+REFUSE(fmi3GetShiftDecimal, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]),
+       "this FMU has no clocks")
+REFUSE(fmi3GetShiftFraction, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
+       fmi3UInt64 resolutions[]), "this FMU has no clocks")
+REFUSE(fmi3SetIntervalDecimal, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+       const fmi3Float64 intervals[]), "this FMU has no clocks")
+REFUSE(fmi3SetIntervalFraction, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+       const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]), "this FMU has no clocks")
+REFUSE(fmi3SetShiftDecimal, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 shifts[]),
+       "this FMU has no clocks")
+REFUSE(fmi3SetShiftFraction, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+       const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]), "this FMU has no clocks")
+REFUSE(fmi3ActivateModelPartition, (fmi3Instance c, fmi3ValueReference clock, fmi3Float64 t),
+       "this FMU is not for scheduled execution")
+REFUSE(fmi3EvaluateDiscreteStates, (fmi3Instance c), "this FMU is for co-simulation without event mode")
+REFUSE(fmi3UpdateDiscreteStates, (fmi3Instance c, fmi3Boolean *needUpdate, fmi3Boolean *terminate,
+       fmi3Boolean *nominalsChanged, fmi3Boolean *valuesChanged, fmi3Boolean *nextDefined, fmi3Float64 *next),
+       "this FMU is for co-simulation without event mode")
+
+#define ME_ONLY "a model-exchange function; this FMU is for co-simulation only"
+REFUSE(fmi3EnterContinuousTimeMode, (fmi3Instance c), ME_ONLY)
+REFUSE(fmi3CompletedIntegratorStep, (fmi3Instance c, fmi3Boolean noSetPrior, fmi3Boolean *enterEventMode,
+       fmi3Boolean *terminate), ME_ONLY)
+REFUSE(fmi3SetTime, (fmi3Instance c, fmi3Float64 time), ME_ONLY)
+REFUSE(fmi3SetContinuousStates, (fmi3Instance c, const fmi3Float64 x[], size_t n), ME_ONLY)
+REFUSE(fmi3GetContinuousStateDerivatives, (fmi3Instance c, fmi3Float64 dx[], size_t n), ME_ONLY)
+REFUSE(fmi3GetEventIndicators, (fmi3Instance c, fmi3Float64 z[], size_t n), ME_ONLY)
+REFUSE(fmi3GetContinuousStates, (fmi3Instance c, fmi3Float64 x[], size_t n), ME_ONLY)
+REFUSE(fmi3GetNominalsOfContinuousStates, (fmi3Instance c, fmi3Float64 nominals[], size_t n), ME_ONLY)
+REFUSE(fmi3GetNumberOfEventIndicators, (fmi3Instance c, size_t *n), ME_ONLY)
+REFUSE(fmi3GetNumberOfContinuousStates, (fmi3Instance c, size_t *n), ME_ONLY)
