@@ -78,12 +78,15 @@ def ensure_fmus(fmu_dir: str | Path | None = None, fmi: int | str | dict = 2) ->
     folder.mkdir(parents=True, exist_ok=True)
     for path in paths.values():
         link = folder / path.name
+        if link.exists() and link.samefile(path):
+            continue
         staged = link.with_name(f".{path.name}.{os.getpid()}")
+        staged.unlink(missing_ok=True)
         try:
             os.link(path, staged)
         except OSError:  # a file system without hard links
             shutil.copyfile(path, staged)
-        staged.replace(link)
+        staged.replace(link)  # atomic: a campaign worker may be reading the old one
     return folder
 
 

@@ -27,10 +27,12 @@ HOST_CASES = {
 }
 
 
-def compile_host(folder: Path) -> Path:
-    exe = folder / "host"
+def compile_host(folder: Path, fmi: int = 2) -> Path:
+    """The C host of FMI version ``fmi``: tests/c_host/host.c (2) or host3.c (3)."""
+    source = "host.c" if fmi == 2 else "host3.c"
+    exe = folder / source.removesuffix(".c")
     headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", str(ROOT / "tests" / "c_host" / "host.c"), f"-I{headers}", "-ldl", "-o", str(exe)],
+    subprocess.run(["cc", str(ROOT / "tests" / "c_host" / source), f"-I{headers}", "-ldl", "-o", str(exe)],
                    check=True)
     return exe
 
@@ -39,26 +41,31 @@ def _vr(fmu: Path, name: str) -> int:
     return {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}[name]
 
 
-def host_command(exe: Path, fmu: Path, folder: Path, rounds: int = 1) -> list[str]:
-    """The C host's command line for one of HOST_CASES, on the FMU extracted into ``folder``."""
-    steps, output, values = HOST_CASES[fmu.stem]
+def host_command(exe: Path, fmu: Path, folder: Path, rounds: int = 1, start: float | None = None,
+                 steps: int | None = None) -> list[str]:
+    """The C host's command line for one of HOST_CASES, on the FMU extracted into ``folder`` (``start``:
+    the start time, FMI 3.0's host only; ``steps``: other than the case's)."""
+    case_steps, output, values = HOST_CASES[fmu.stem]
+    steps = case_steps if steps is None else steps
     if not folder.exists():
         extract(str(fmu), str(folder))
     md = read_model_description(str(fmu))
-    return [str(exe), "-r", str(rounds), str(folder), md.coSimulation.modelIdentifier, md.guid, str(steps), "0.05",
+    return [str(exe), "-r", str(rounds), *(["-t", repr(start)] if start is not None else []), str(folder),
+            md.coSimulation.modelIdentifier, md.guid, str(steps), "0.05",
             str(_vr(fmu, output))] + [f"{_vr(fmu, n)}={v!r}" for n, v in values]
 
 
-def expected_output(fmu: Path) -> float:
+def expected_output(fmu: Path, start: float = 0.0, steps: int | None = None) -> float:
     """What one of HOST_CASES gives through fmpy in this process."""
-    steps, output, values = HOST_CASES[fmu.stem]
+    case_steps, output, values = HOST_CASES[fmu.stem]
+    steps = case_steps if steps is None else steps
     parameters = dict(v for v in values if v[0].startswith("pulse"))
     inputs = [v for v in values if not v[0].startswith("pulse")]
-    with FmuInstance(fmu, "py", parameters) as f:
+    with FmuInstance(fmu, "py", parameters, start_time=start) as f:
         if inputs:
             f.set([n for n, _ in inputs], [v for _, v in inputs])
         for k in range(steps):
-            f.do_step(0.05, k * 0.05)  # as the C host counts time
+            f.do_step(0.05, start + k * 0.05)  # as the C host counts time
         return float(f.get([output])[0])
 
 
@@ -70,10 +77,11 @@ START = {"AuvPlant": {"tau.Z": 5.0, "tau.N": 0.3, "seed": 3}, "StaController": {
          "Trajectory": {}, "Disturbance": {"pulse1.t0": 0.5, "pulse1.amplitude": 10.0}}
 out = {}
 for path in sys.argv[1:]:
-    name = path.rsplit("/", 1)[-1][:-4]
-    r = simulate_fmu(path, stop_time=2.0, step_size=0.05, output_interval=0.05, start_values=START[name])
-    out[name] = {n: r[n].tolist() for n in r.dtype.names}
-mine = sorted(m for m in sys.modules if m.split(".")[0] in ("plant", "controller", "fmus", "pythonfmu"))
+    folder, file = path.rsplit("/", 2)[-2:]
+    r = simulate_fmu(path, stop_time=2.0, step_size=0.05, output_interval=0.05, start_values=START[file[:-4]])
+    out[f"{folder}/{file}"] = {n: r[n].tolist() for n in r.dtype.names}
+generic = ("plant", "controller", "fmus", "pythonfmu", "pythonfmu3")
+mine = sorted(m for m in sys.modules if m.split(".")[0] in generic)
 print(json.dumps({"results": out, "generic_modules": mine, "python": sys.version.split()[0]}))
 """
 

@@ -112,7 +112,9 @@ def test_all_fmus_load_into_one_process_with_unique_module_names(fmus):
     ("StaController", {"law": 2}, {"eta.z": 0.3, "eta_d.z": 0.5, "nu.w": 0.01}),
     ("Trajectory", {}, {}),
 ])
-def test_fmu_state_save_step_restore_step_gives_identical_outputs(fmus, name, params, inputs):
+@pytest.mark.parametrize("version", ["fmus", "fmus3"])
+def test_fmu_state_save_step_restore_step_gives_identical_outputs(request, version, name, params, inputs):
+    fmus = request.getfixturevalue(version)  # the FMI 2.0 or the FMI 3.0 build
     with FmuInstance(fmus[name], "state", params) as f:
         if inputs:
             f.set(list(inputs), list(inputs.values()))

@@ -26,7 +26,9 @@ def test_the_default_gains_meet_levants_condition_and_a_smaller_k1_does_not(L):
     assert "K2.z" in levant_shortfall("z", K1, 1.9 * L, L)
 
 
-def test_explicit_gains_below_the_condition_are_accepted_with_a_warning_saying_by_how_much(fmus):
+@pytest.mark.parametrize("version", ["fmus", "fmus3"])
+def test_explicit_gains_below_the_condition_are_accepted_with_a_warning_saying_by_how_much(request, version):
+    fmus = request.getfixturevalue(version)  # FMI 2.0 formats the message as printf does, FMI 3.0 does not
     with FmuInstance(fmus["StaController"], "warned", {"K2.psi": 4.4, "K1.z": 1.5, "K2.z": 2.2}) as c:
         warnings = [m for status, m in c.messages if status == "warning"]
         c.do_step(0.05)

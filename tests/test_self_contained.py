@@ -19,7 +19,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from cosim.fmu import FmuInstance, _shared_callbacks, _unzip
-from fmus.build import build, runtime_binaries
+from fmus.build import FMI2, FMI3, build, runtime_binaries
 
 from .hosts import (
     HOST_CASES,
@@ -42,7 +42,10 @@ def _bundled(fmu: Path) -> dict[str, str]:
         return {n: z.read(n).decode() for n in z.namelist() if n.startswith("resources/") and n.endswith(".py")}
 
 
-def test_each_fmu_bundles_only_its_own_namespace_and_no_numpy(fmus):
+@pytest.mark.parametrize("version", ["fmus", "fmus3"])
+def test_each_fmu_bundles_only_its_own_namespace_and_no_numpy(request, version):
+    fmus = request.getfixturevalue(version)  # the FMI 2.0 or the FMI 3.0 build
+    RUNTIME = "pythonfmu" if version == "fmus" else "pythonfmu3"
     packages = set()
     for name, fmu in fmus.items():
         files = _bundled(fmu)
@@ -52,11 +55,16 @@ def test_each_fmu_bundles_only_its_own_namespace_and_no_numpy(fmus):
         assert re.fullmatch(rf"{name.lower()}_[0-9a-f]{{12}}", package)
         packages.add(package)
         for path, text in files.items():
-            for node in ast.walk(ast.parse(text)):
+            tree = ast.parse(text)
+            for node in ast.walk(tree):
                 modules = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
                 for m in modules:
-                    assert m.split(".")[0] not in ("numpy", "plant", "controller", "fmus", "pythonfmu"), \
+                    assert m.split(".")[0] not in ("plant", "controller", "fmus", "pythonfmu", "pythonfmu3"), \
+                        f"{name}: {path} imports {m}"
+                    # pythonfmu3 imports numpy inside the functions that handle array variables, which
+                    # these FMUs do not have; no module imports it when it is loaded
+                    assert m.split(".")[0] != "numpy" or (f"/{RUNTIME}/" in path and node not in tree.body), \
                         f"{name}: {path} imports {m}"
     assert len(packages) == 4
 
@@ -240,18 +248,20 @@ def test_fmpy_simulate_with_an_invalid_parameter_fails_with_the_message(fmus):
 
 
 # -- what pythonfmu's binary needs of Python ---------------------------------------------------------
-def test_pythonfmu_binary_calls_only_the_stable_abi():
+@pytest.mark.parametrize("fmi", [FMI2, FMI3], ids=["pythonfmu", "pythonfmu3"])
+def test_the_runtime_binaries_call_only_the_stable_abi(fmi):
     stable = pytest.importorskip("test.test_stable_abi_ctypes", reason="this Python ships no stable-ABI list")
-    listed = subprocess.run(["nm", "-D", "--undefined-only", str(runtime_binaries() / "linux64" /
+    listed = subprocess.run(["nm", "-D", "--undefined-only", str(runtime_binaries(fmi) / fmi.platform /
                                                                     "libpythonfmu-export.so")],
                             capture_output=True, text=True, check=True).stdout
     used = sorted({line.split()[-1] for line in listed.splitlines() if re.search(r"\b_?Py", line)})
-    print(f"{len(used)} Python symbols: {' '.join(used)}")
+    print(f"{fmi.runtime}: {len(used)} Python symbols: {' '.join(used)}")
     assert used and set(used) <= set(stable.SYMBOL_NAMES), sorted(set(used) - set(stable.SYMBOL_NAMES))
 
 
 # -- another machine ------------------------------------------------------------------------------------
-def test_on_another_machine_a_c_host_runs_every_fmu_on_the_system_python(fmus, tmp_path):
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_on_another_machine_a_c_host_runs_every_fmu_on_the_system_python(fmus, fmus3, tmp_path, fmi):
     ok, why = namespaces_available()
     if not ok:
         pytest.skip(f"no private mount namespace here: {why}")
@@ -259,18 +269,18 @@ def test_on_another_machine_a_c_host_runs_every_fmu_on_the_system_python(fmus, t
         pytest.skip("no system Python at /usr/bin/python3")
     probe = subprocess.run(["/usr/bin/python3", "-c", "import numpy"], capture_output=True)
     print(f"hidden: {[str(p) for p in hidden_paths()]}; system Python has numpy: {probe.returncode == 0}")
-    exe = compile_host(tmp_path)
+    exe = compile_host(tmp_path, fmi)
     for name in NAMES:
-        cmd = host_command(exe, fmus[name], tmp_path / name, rounds=2)
+        cmd = host_command(exe, (fmus if fmi == 2 else fmus3)[name], tmp_path / name, rounds=2)
         res = subprocess.run(on_another_machine(cmd), capture_output=True, text=True, cwd="/")
         assert res.returncode == 0, f"{name}: exit {res.returncode}: {res.stderr[-2000:]}"
         got = [float(x) for x in res.stdout.split()]
-        expected = expected_output(fmus[name])
-        print(f"{name}: {got[0]!r} there, {expected!r} here")
+        expected = expected_output(fmus[name])  # the FMI 2.0 FMU in this process
+        print(f"FMI {fmi}.0 {name}: {got[0]!r} there, {expected!r} here")
         assert got == [expected, expected]
 
 
-def test_on_another_machine_a_python_of_another_minor_version_runs_every_fmu(fmus):
+def test_on_another_machine_a_python_of_another_minor_version_runs_every_fmu(fmus, fmus3):
     ok, why = namespaces_available()
     if not ok:
         pytest.skip(f"no private mount namespace here: {why}")
@@ -278,14 +288,15 @@ def test_on_another_machine_a_python_of_another_minor_version_runs_every_fmu(fmu
     if python is None:
         print(which)
         pytest.skip(which)
-    paths = [fmus[n] for n in NAMES]
+    paths = [fmus[n] for n in NAMES] + [fmus3[n] for n in NAMES]
     here = run_fmpy_script(sys.executable, paths)
     there = run_fmpy_script(python, paths, wrap=lambda cmd: on_another_machine(cmd, empty_env=False))
-    print(f"here Python {here['python']}, there Python {there['python']} ({which})")
+    print(f"here Python {here['python']}, there Python {there['python']} ({which}), FMI 2.0 and 3.0")
     assert there["python"] != here["python"] and there["generic_modules"] == here["generic_modules"] == []
-    for name in NAMES:
-        for column, values in here["results"][name].items():
-            assert there["results"][name][column] == values, f"{name}.{column}"
+    assert len(here["results"]) == 8
+    for fmu, results in here["results"].items():
+        for column, values in results.items():
+            assert there["results"][fmu][column] == values, f"{fmu}.{column}"
 
 
 def test_campaign_workers_need_only_the_fmus_as_data(fmus, tmp_path):
@@ -305,8 +316,9 @@ def test_campaign_workers_need_only_the_fmus_as_data(fmus, tmp_path):
     assert row["status"] == "ok" and np.isfinite(row["rmse.z"])
 
 
-def test_each_fmu_carries_its_documentation_with_every_variable(fmus):
-    for name, fmu in fmus.items():
+@pytest.mark.parametrize("version", ["fmus", "fmus3"])
+def test_each_fmu_carries_its_documentation_with_every_variable(request, version):
+    for name, fmu in request.getfixturevalue(version).items():
         with zipfile.ZipFile(fmu) as z:
             page = z.read("documentation/index.html").decode()
         for v in read_model_description(str(fmu)).modelVariables:
