@@ -1,13 +1,14 @@
 """Speed of the default paper scenario (70 s, RPD, 1,400 communication steps).
 
-    python benchmarks/cosim_speed.py [--repeat 7]
+    python benchmarks/cosim_speed.py [--repeat 7] [--fmi 2|3]
 
 Prints, as medians over the repeats with the spread (min..max) as the machine's noise:
 the real-time factor through FMI with our master (after loading); the same models called directly in
 one Python loop with no FMI (the FMU classes themselves, constructed in this process); the same SSP
-system in libcosim; the time per communication step split into FMI calls, plant, controller, the
-sources and master bookkeeping; the time to load and instantiate the FMUs; and the cost of one plant
-RHS evaluation, one plant step and one controller sample outside any FMU.
+system in libcosim (FMI 2.0 only: libcosim has no FMI 3.0); the time per communication step split
+into FMI calls, plant, controller, the sources and master bookkeeping; the time to load and
+instantiate the FMUs; and the cost of one plant RHS evaluation, one plant step and one controller
+sample outside any FMU.
 """
 
 from __future__ import annotations
@@ -27,12 +28,16 @@ from cosim.scenario import build_system, load_scenario, write_system
 from cosim.ssp import read_ssd
 from fmus.auv_plant_fmu import AuvPlant
 from fmus.disturbance_fmu import Disturbance
+from fmus.fmi2 import Fmi2Adapter, Fmi2Slave
 from fmus.sta_controller_fmu import StaController
 from fmus.trajectory_fmu import Trajectory
 from plant.auv import Auv
 from plant.parameters import load_vehicle
 
-CLASSES = {"controller": StaController, "plant": AuvPlant, "trajectory": Trajectory, "disturbance": Disturbance}
+# the FMU classes as their slave scripts compose them, here from the source tree
+CLASSES = {name: type(model.__name__, (Fmi2Adapter, model, Fmi2Slave), {})
+           for name, model in {"controller": StaController, "plant": AuvPlant, "trajectory": Trajectory,
+                               "disturbance": Disturbance}.items()}
 
 
 def direct_loop(system, timings: dict, time_models: bool = False):
@@ -102,10 +107,11 @@ def spread(values, scale=1.0, fmt="{:.3f}"):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of the FMUs")
     args = parser.parse_args()
     scenario = load_scenario("s1_nominal")
     with tempfile.TemporaryDirectory() as tmp:
-        ssd = write_system(build_system(scenario, "RPD", ensure_fmus()), Path(tmp) / "SystemStructure.ssd")
+        ssd = write_system(build_system(scenario, "RPD", ensure_fmus(fmi=args.fmi)), Path(tmp) / "SystemStructure.ssd")
         system = read_ssd(ssd)
         steps = int(round(system.stop_time / system.step_size))
         # untimed runs give the loop times; runs that time every call and model give the split
@@ -120,26 +126,27 @@ def main() -> None:
                 z = direct_loop(system, d, time_models=timed)
                 runs.append(d)
                 assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
-        for _ in range(max(2, args.repeat // 2)):
+        for _ in range(max(2, args.repeat // 2) if args.fmi == 2 else 0):
             t = {}
             run_with_libcosim(ssd, system.stop_time, timings=t)
             theirs.append(t)
 
     loop = [t["loop"] for t in ours]
     rtf = system.stop_time / median(loop)
-    print(f"real-time factor: {rtf:.1f}")
+    print(f"real-time factor: {rtf:.1f} (FMI {args.fmi}.0)")
     print(f"  through FMI, our master (Jacobi): 70 s simulated in {median(loop):.3f} s of wall time after loading "
           f"(median of {len(loop)}, spread {spread(loop)} s)")
     dl = [d["loop"] for d in direct]
     print(f"  the same models in one Python loop, no FMI: {median(dl):.3f} s (spread {spread(dl)} s); "
           f"FMI / direct = {median(loop) / median(dl):.2f}")
     ll = [t["loop"] for t in theirs]
-    print(f"  the same SSP system in libcosim: {median(ll):.3f} s (spread {spread(ll)} s); "
-          f"ours / libcosim = {median(loop) / median(ll):.2f}")
+    if ll:
+        print(f"  the same SSP system in libcosim: {median(ll):.3f} s (spread {spread(ll)} s); "
+              f"ours / libcosim = {median(loop) / median(ll):.2f}")
     us = 1e6 / steps
     names = ["controller", "plant", "trajectory", "disturbance"]
     model = {n: median([d[f"step.{n}"] for d in direct_split]) for n in names}
-    kinds = ("doStep", "getReal", "setReal")
+    kinds = ("doStep", "getReal", "setReal")  # the master's names, for either FMI version
 
     def fmi(t, n):
         return sum(t.get(f"{k}.{n}", 0.0) for k in kinds)
@@ -154,8 +161,8 @@ def main() -> None:
         print(f"    {n}: model {model[n] * us:.1f} (its FMI calls in total: {calls[n] * us:.1f})")
     print(f"    master bookkeeping (exchange, logging): {bookkeeping * us:.1f}")
     print(f"    total through FMI, untimed: {median(loop) * us:.1f}")
-    print(f"  load and instantiate the four FMUs: ours {median([t['load'] for t in ours]):.3f} s, "
-          f"libcosim {median([t['load'] for t in theirs]):.3f} s")
+    print(f"  load and instantiate the four FMUs: ours {median([t['load'] for t in ours]):.3f} s"
+          + (f", libcosim {median([t['load'] for t in theirs]):.3f} s" if theirs else ""))
     print(f"  the models alone, no FMU, microseconds (best of {args.repeat}):")
     for name, us_per_call in model_costs(args.repeat).items():
         print(f"    {name}: {us_per_call:.1f}")
