@@ -168,3 +168,32 @@ void instance_freed(void) {
         if (release) release();
     }
 }
+
+int logging_wanted(const Logging *logging, int status, const char *category) {
+    if (status >= 1) return 1; /* warning and worse */
+    if (!logging->on) return 0;
+    if (logging->n == 0) return 1;
+    for (size_t i = 0; i < logging->n; i++)
+        if (category && strcmp(category, logging->categories[i]) == 0) return 1;
+    return 0;
+}
+
+void logging_forget(Logging *logging) {
+    for (size_t i = 0; i < logging->n; i++) free(logging->categories[i]);
+    free(logging->categories);
+    logging->categories = NULL;
+    logging->n = 0;
+}
+
+int logging_set(Logging *logging, int on, size_t n, const char *const categories[]) {
+    logging_forget(logging);
+    logging->on = on;
+    if (n == 0 || !categories) return 1;
+    logging->categories = calloc(n, sizeof *logging->categories);
+    if (!logging->categories) return 0;
+    for (size_t i = 0; i < n; i++) logging->categories[i] = strdup(categories[i] ? categories[i] : "");
+    logging->n = n;
+    return 1;
+}
+
+int escalate(int returned, int logged) { return (logged == 1 || logged == 3) && logged > returned ? logged : returned; }

@@ -13,4 +13,20 @@ int load(void);
 void instance_born(void);
 void instance_freed(void);
 
+/* What an instance's host asked to be logged (fmi2/fmi3SetDebugLogging): warnings and errors always,
+ * other messages when logging is on, for the categories named if any were. The statuses OK, warning,
+ * discard, error and fatal are 0..4 in both FMI versions. */
+typedef struct {
+    int on;
+    size_t n;
+    char **categories;
+} Logging;
+
+int logging_wanted(const Logging *logging, int status, const char *category);
+/* 0 if memory ran out */
+int logging_set(Logging *logging, int on, size_t n, const char *const categories[]);
+void logging_forget(Logging *logging);
+/* the status a call returns: the worse of what the runtime returned and a warning or error it logged */
+int escalate(int returned, int logged);
+
 #endif

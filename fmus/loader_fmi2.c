@@ -23,42 +23,20 @@ typedef struct {
     fmi2CallbackFunctions host;    /* the host's callbacks */
     fmi2CallbackFunctions wrapped; /* given to pythonfmu, whose logger points back here */
     fmi2Status worst;              /* the worst status logged during the current call */
-    int logging;                   /* fmi2SetDebugLogging's loggingOn */
-    size_t n_categories;
-    char **categories;
+    Logging logging;               /* what the host asked to be logged */
 } Instance;
-
-static int wanted(const Instance *in, fmi2Status status, fmi2String category) {
-    if (status >= fmi2Warning) return 1;
-    if (!in->logging) return 0;
-    if (in->n_categories == 0) return 1;
-    for (size_t i = 0; i < in->n_categories; i++)
-        if (category && strcmp(category, in->categories[i]) == 0) return 1;
-    return 0;
-}
 
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                   fmi2String message, ...) {
     Instance *in = (Instance *)env;
     if (status > in->worst) in->worst = status;
-    if (!in->host.logger || !wanted(in, status, category)) return;
+    if (!in->host.logger || !logging_wanted(&in->logging, status, category)) return;
     char text[16384];
     va_list args;
     va_start(args, message);
     vsnprintf(text, sizeof text, message ? message : "", args);
     va_end(args);
     in->host.logger(in->host.componentEnvironment, name, status, category, "%s", text);
-}
-
-static fmi2Status escalate(fmi2Status returned, fmi2Status logged) {
-    return (logged == fmi2Warning || logged == fmi2Error) && logged > returned ? logged : returned;
-}
-
-static void forget_categories(Instance *in) {
-    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
 }
 
 #define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
@@ -71,7 +49,7 @@ static void forget_categories(Instance *in) {
         if (!f) return fmi2Error;                                                    \
         in->worst = fmi2OK;                                                          \
         fmi2Status status = f args;                                                  \
-        return escalate(status, in->worst);                                          \
+        return (fmi2Status)escalate(status, in->worst);                              \
     }
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -96,7 +74,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     in->wrapped = in->host;
     in->wrapped.logger = relay;
     in->wrapped.componentEnvironment = in;
-    in->logging = loggingOn;
+    in->logging.on = loggingOn;
     in->inner = f(instanceName, fmuType, fmuGUID, fmuResourceLocation, &in->wrapped, visible, fmi2True);
     if (!in->inner) {
         free(in);
@@ -111,7 +89,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (!in || !real) return;
     RESOLVE(fmi2FreeInstance);
     if (f) f(in->inner);
-    forget_categories(in);
+    logging_forget(&in->logging);
     free(in);
     instance_freed();
 }
@@ -119,15 +97,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
     Instance *in = (Instance *)c;
     if (!in) return fmi2Error;
-    forget_categories(in);
-    in->logging = on;
-    if (n > 0 && cat) {
-        in->categories = calloc(n, sizeof *in->categories);
-        if (!in->categories) return fmi2Error;
-        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
-        in->n_categories = n;
-    }
-    return fmi2OK;
+    return logging_set(&in->logging, on, n, cat) ? fmi2OK : fmi2Error;
 }
 
 FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd,

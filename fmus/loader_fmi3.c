@@ -33,35 +33,14 @@ typedef struct {
     fmi3InstanceEnvironment env;   /* the host's */
     fmi3LogMessageCallback log;    /* the host's logger, may be NULL */
     fmi3Status worst;              /* the worst status logged during the current call */
-    int logging;                   /* fmi3SetDebugLogging's loggingOn */
-    size_t n_categories;
-    char **categories;
+    Logging logging;               /* what the host asked to be logged */
 } Instance;
-
-static int wanted(const Instance *in, fmi3Status status, fmi3String category) {
-    if (status >= fmi3Warning) return 1;
-    if (!in->logging) return 0;
-    if (in->n_categories == 0) return 1;
-    for (size_t i = 0; i < in->n_categories; i++)
-        if (category && strcmp(category, in->categories[i]) == 0) return 1;
-    return 0;
-}
 
 static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
     Instance *in = (Instance *)env;
     if (status > in->worst) in->worst = status;
-    if (in->log && wanted(in, status, category)) in->log(in->env, status, category, message ? message : "");
-}
-
-static fmi3Status escalate(fmi3Status returned, fmi3Status logged) {
-    return (logged == fmi3Warning || logged == fmi3Error) && logged > returned ? logged : returned;
-}
-
-static void forget_categories(Instance *in) {
-    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
+    if (in->log && logging_wanted(&in->logging, status, category))
+        in->log(in->env, status, category, message ? message : "");
 }
 
 #define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
@@ -74,7 +53,7 @@ static void forget_categories(Instance *in) {
         if (!f) return fmi3Error;                                                    \
         in->worst = fmi3OK;                                                          \
         fmi3Status status = f args;                                                  \
-        return escalate(status, in->worst);                                          \
+        return (fmi3Status)escalate(status, in->worst);                              \
     }
 /* answer a call this FMU does not support, saying so */
 #define REFUSE(name, params, why)                                                    \
@@ -105,7 +84,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3Str
     }
     in->env = env;
     in->log = logMessage;
-    in->logging = loggingOn;
+    in->logging.on = loggingOn;
     in->inner = f(instanceName, instantiationToken, resourcePath, visible, fmi3True, eventModeUsed,
                   earlyReturnAllowed, required, nRequired, in, relay, NULL);
     if (!in->inner) {
@@ -149,7 +128,7 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
     if (!in || !real) return;
     RESOLVE(fmi3FreeInstance);
     if (f) f(in->inner);
-    forget_categories(in);
+    logging_forget(&in->logging);
     free(in);
     instance_freed();
 }
@@ -157,15 +136,7 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
 EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[]) {
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
-    forget_categories(in);
-    in->logging = on;
-    if (n > 0 && cat) {
-        in->categories = calloc(n, sizeof *in->categories);
-        if (!in->categories) return fmi3Error;
-        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
-        in->n_categories = n;
-    }
-    return fmi3OK;
+    return logging_set(&in->logging, on, n, cat) ? fmi3OK : fmi3Error;
 }
 
 EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
@@ -181,7 +152,7 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
     const fmi3ValueReference time = TIME_VR;
     fmi3Status status = set(in->inner, &time, 1, &startTime, 1);
     fmi3Status entered = f(in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
-    return escalate(entered > status ? entered : status, in->worst);
+    return (fmi3Status)escalate(entered > status ? entered : status, in->worst);
 }
 
 EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
@@ -199,7 +170,7 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3B
     if (earlyReturn) *earlyReturn = fmi3False;                 /* never returns early */
     if (terminateSimulation) *terminateSimulation = terminate;
     if (lastSuccessfulTime) *lastSuccessfulTime = reached;
-    return escalate(status, in->worst);
+    return (fmi3Status)escalate(status, in->worst);
 }
 
 FORWARD(fmi3ExitInitializationMode, (fmi3Instance c), (in->inner))

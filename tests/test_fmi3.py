@@ -16,7 +16,6 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
@@ -28,6 +27,7 @@ from cosim.scenario import PAPER_SCENARIOS, ScenarioError, build_system, load_sc
 from cosim.ssp import read_ssd
 
 from .hosts import HOST_CASES, compile_host, expected_output, host_command
+from .test_self_contained import FAULTS, Raw
 
 NAMES = list(HOST_CASES)
 # the mixed systems: an FMI 3.0 controller on FMI 2.0 models, and the reverse
@@ -156,7 +156,9 @@ def test_a_c_host_starting_later_sees_what_fmi2_gives_from_there(fmus3, fmus, tm
 
 
 # -- bad calls through the FMI 3.0 API: an error status, a host that survives, a new instance that works ----
-class Raw3:
+class Raw3(Raw):
+    """One FMU through fmpy's raw FMU3Slave; a refused call must be fmi3Error, not fmi3Fatal or an abort."""
+
     def __init__(self, fmu: Path, name: str):
         md = read_model_description(str(fmu))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -164,21 +166,6 @@ class Raw3:
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.log = []
         self.slave.instantiate(logMessage=lambda env, status, cat, msg: self.log.append((status, msg.decode())))
-
-    def refused(self, call, *args) -> bool:
-        try:
-            call(*args)
-        except FMICallException as err:
-            return err.status == 3  # fmi3Error: not fmi3Fatal, not an abort
-        return False
-
-
-FAULTS = {
-    "AuvPlant": {"integer": "seed", "real": "m", "input": "tau.Z"},
-    "StaController": {"integer": "law", "real": "Kp.z", "input": "eta.z"},
-    "Trajectory": {"integer": "z.n", "real": "z.p2", "input": None},
-    "Disturbance": {"integer": "pulse1.dof", "real": "pulse1.amplitude", "input": None},
-}
 
 
 @pytest.mark.parametrize("name", NAMES)

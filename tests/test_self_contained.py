@@ -160,7 +160,7 @@ class Raw:
         try:
             call(*args)
         except FMICallException as err:
-            return err.status >= 3  # fmi2Error
+            return err.status == 3  # fmi2Error / fmi3Error: not fatal, and the host is still here
         return False
 
 
