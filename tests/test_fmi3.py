@@ -34,6 +34,11 @@ NAMES = list(HOST_CASES)
 MIXES = {"3": 3, "controller=3": "controller=3", "plant, sources=3": "plant=3,trajectory=3,disturbance=3"}
 
 
+@pytest.fixture(autouse=True)
+def _fmi3_built(fmus3):
+    """Every test here needs the FMI 3.0 build in the session's build folder."""
+
+
 def test_every_fmi3_fmu_validates_and_has_the_interface_of_its_fmi2_twin(fmus, fmus3):
     for name in NAMES:
         assert validate_fmu(str(fmus3[name])) == [], name

@@ -84,6 +84,17 @@ def test_scenario_file_round_trips(tmp_path):
         again = load_scenario(path)
         assert (again.name, again.laws, again.stop_time, again.step_size, again.parameters) == \
                (sc.name, sc.laws, sc.stop_time, sc.step_size, sc.parameters)
+    # what the paper's files do not hold: a vehicle, a title that needs escaping, both booleans
+    sc = load_scenario("s1_nominal")
+    sc.title, sc.vehicle = 'the "tank" at C:\\AUV', "bluerov2"
+    sc.parameters.setdefault("plant", {}).update(noise=False)
+    sc.parameters.setdefault("controller", {}).update({"controlled.x": True})
+    text = dump_scenario(sc)
+    assert 'title = "the \\"tank\\" at C:\\\\AUV"' in text and 'vehicle = "bluerov2"' in text
+    assert '"noise" = false' in text and '"controlled.x" = true' in text
+    (tmp_path / "more.toml").write_text(text)
+    again = load_scenario(tmp_path / "more.toml")
+    assert (again.title, again.vehicle, again.parameters) == (sc.title, sc.vehicle, sc.parameters)
 
 
 def test_ssd_round_trips_through_the_master(fmu_dir, tmp_path):
@@ -240,3 +251,44 @@ def test_paper_reproduction_end_to_end(fmu_dir, tmp_path):
     assert step == pytest.approx(2.8677 / 28.0, rel=0.25)
     if os.environ.get("AUV_KEEP_PAPER"):
         shutil.copytree(out, os.environ["AUV_KEEP_PAPER"], dirs_exist_ok=True)
+
+
+# -- what the FMU driver makes of what an FMU logs -----------------------------------------------------
+def test_a_failure_names_the_last_three_warnings_errors_or_fatals_logged_during_the_call(fmus):
+    from cosim.fmu import FmuInstance
+
+    with FmuInstance(fmus["Trajectory"], "told") as f:
+        seen = len(f.messages)
+        f.messages += [("ok", "fine"), ("warning", "w1"), ("error", "e2"), ("fatal", "f3"), ("warning", "w4"),
+                       ("ok", "also fine")]
+        f.time = 1.25
+        text = f._describe("doStep", seen, "fmi2DoStep returned error")
+    assert text == "told (Trajectory.fmu): doStep failed at t = 1.2500 s: e2; f3; w4"
+    with FmuInstance(fmus["Trajectory"], "quiet") as f:
+        assert f._describe("doStep", len(f.messages), "fmi2DoStep returned error").endswith(
+            ": fmi2DoStep returned error")  # nothing logged: the status is the reason
+
+
+def test_logged_messages_are_routed_by_instance_and_kept_whatever_their_bytes_or_status():
+    from cosim.fmu import _ROUTES, _route
+
+    _route(None, b"routed \xff", 0, b"logAll", b"caf\xc3\xa9 \xff")
+    _route(None, None, 7, b"logAll", None)
+    _route(None, b"routed \xff", 3, b"logAll", b"second")
+    assert _ROUTES.pop("routed \ufffd") == [("ok", "caf\u00e9 \ufffd"), ("error", "second")]
+    assert _ROUTES.pop("") == [("7", "")]
+
+
+@pytest.mark.parametrize("logged, shown", [
+    ("Fatal py exception encountered: [doStep] PyObject_CallMethod\nValueError('m = -1 must be > 0')",
+     "m = -1 must be > 0"),
+    ("Fatal py exception encountered: [init]\nRuntimeError('no model')", "no model"),
+    ("Fatal py exception encountered: [doStep]\nFloatingPointError('overflow')", "overflow"),
+    ("Fatal py exception encountered: [doStep]\nKeyError('tau.Q')", "KeyError('tau.Q')"),
+    ("  a message of our own FMUs  ", "a message of our own FMUs"),
+])
+def test_a_foreign_pythonfmu_exception_is_shown_as_its_own_text(logged, shown):
+    """What pythonfmu's binary logs when another project's FMU lets an exception cross FMI."""
+    from cosim.fmu import _clean
+
+    assert _clean(logged) == shown

@@ -8,7 +8,10 @@ chattering on the constant part without noise, its error on the slow sine, and i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 
 from controller.observer import StaObserver
 
@@ -75,3 +78,17 @@ def test_discretisation_candidates_are_measured_and_implicit_wins():
     assert imp["settle after step (s)"] <= sub["settle after step (s)"]
     # with noise the three spread alike (the sub-stepped scheme filters slightly more): no penalty
     assert imp["error std with noise"] <= 1.2 * min(exp["error std with noise"], sub["error std with noise"])
+
+
+def test_two_explicit_sub_steps_by_hand():
+    """K1 = 2, K2 = 3, h = 0.1 in two sub-steps of 0.05; the measurement moves from 0.02 to 0.1 and is
+    interpolated (0.02 at the first sub-step, 0.06 at the second); drift f = 1; start sigma_hat = 0.06,
+    d_hat = 0.5. Sub-step 1: err = 0.04, sigma_hat_dot = 1 - 2 sqrt(0.04) + 0.5 = 1.1, d_hat = 0.5 -
+    0.05 x 1.5 = 0.425, sigma_hat = 0.06 + 0.05 x 1.1 = 0.115. Sub-step 2: err = 0.055, sigma_hat_dot =
+    1 - 2 sqrt(0.055) + 0.425, d_hat = 0.35, sigma_hat = 0.115 + 0.05 sigma_hat_dot."""
+    obs = StaObserver([2.0] * 6, [3.0] * 6, [1.0] * 6, h=0.1, scheme="explicit", substeps=2)
+    obs.update([0.02] * 6, None)  # the first sample only initialises
+    obs.sigma_hat, obs.d_hat = [0.06] * 6, [0.5] * 6
+    d_hat = obs.update([0.1] * 6, [1.0] * 6)
+    assert d_hat == pytest.approx([0.35] * 6, abs=1e-15)
+    assert obs.sigma_hat == pytest.approx([0.115 + 0.05 * (1.0 - 2.0 * math.sqrt(0.055) + 0.425)] * 6, abs=1e-15)

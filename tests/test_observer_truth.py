@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 
 from cosim.fmu import FmuInstance
-from cosim.observer import BAND, HOLD, controller_values, convergence_times, with_observer_truth
+from cosim.observer import (
+    BAND,
+    HOLD,
+    controller_values,
+    convergence_times,
+    events,
+    observer_metrics,
+    with_observer_truth,
+)
 from cosim.scenario import build_system, load_scenario
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
@@ -118,3 +127,62 @@ def test_summary_metrics_cover_every_controlled_dof(fmus, tmp_path, metric):
     assert set(entry[metric]) == {"z", "psi"}
     assert set(entry["observer"]) >= {"converge", "rms", "max", "outside"}
     assert all(entry["observer"]["outside"][d] is not None for d in ("z", "psi"))
+
+
+# -- the convergence metrics on a log made by hand -------------------------------------------------------
+H = 0.0625  # binary-exact sample times, so "at or after" is exact; WINDOW = 8 samples, HOLD = 16
+
+
+def _log(error, sliding, pushing_rows=(), rope_change_row=None) -> np.ndarray:
+    n = len(error)
+    names = ["time", "observer.error.z", "observer.sliding.z", "disturbance.w.Z", "plant.rope.T"]
+    data = np.zeros(n, dtype=[(c, "f8") for c in names])
+    data["time"] = np.arange(n) * H
+    data["observer.error.z"] = error
+    data["observer.sliding.z"] = sliding
+    data["disturbance.w.Z"][list(pushing_rows)] = 7.0
+    data["plant.rope.T"] = 10.0
+    if rope_change_row is not None:
+        data["plant.rope.T"][rope_change_row:] = 0.0
+    return data
+
+
+def _three_events() -> np.ndarray:
+    """Start (row 1), a push from row 80 (t = 5 s) and a lift-off at row 192 (t = 12 s), to t = 20 s. The
+    error is 1 until 2 s, 0.5 from the push until 7 s then 0.01, 0.3 from the lift-off until 13 s then 0;
+    the observer leaves its sliding band for 20 samples of the push."""
+    error = np.zeros(321)
+    error[:32], error[80:112], error[112:192], error[192:208] = 1.0, 0.5, 0.01, 0.3
+    sliding = np.ones(321)
+    sliding[0], sliding[80:100] = math.nan, 0.0
+    return _log(error, sliding, pushing_rows=range(80, 96), rope_change_row=192)
+
+
+def test_events_are_the_start_each_push_and_each_change_of_rope_tension():
+    assert events(_three_events()) == [1, 80, 192]
+
+
+def test_convergence_metrics_of_a_log_made_by_hand():
+    """Converged once the 8-sample mean of the error stays within 0.05 for 16 samples: at row 39 (the
+    first window without the 1.0), 119 (without the 0.5: 0.5/8 + 7 x 0.01/8 = 0.071 is still out) and
+    214 (one 0.3 in the window is 0.0375, in). RMS and maximum from row 39 (t[1] + 2.375 s) on."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no mean of nothing, no NaN arithmetic on the way
+        got = observer_metrics(_three_events(), "z")
+    assert convergence_times(_three_events(), "z") == [38 * H, 39 * H, 22 * H]
+    squares = 32 * 0.5**2 + 80 * 0.01**2 + 16 * 0.3**2  # rows 80..111, 112..191, 192..207; 282 rows from 39
+    assert got == {"converge": 38 * H, "converge_events": 39 * H, "events": 3,
+                   "rms": pytest.approx(math.sqrt(squares / 282), rel=1e-12), "max": 0.5, "outside": 20 / 320}
+
+
+def test_convergence_metrics_when_the_observer_never_converges_or_meets_no_event():
+    never = _log(np.full(200, 0.5), np.ones(200))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = observer_metrics(never, "z")
+    assert math.isnan(got["converge"]) and math.isnan(got["rms"]) and math.isnan(got["max"])
+    assert got["events"] == 1 and got["converge_events"] == 0.0 and got["outside"] == 0.0
+    lost = _three_events()
+    lost["observer.error.z"][80:] = 0.5  # the push is never recovered from
+    assert observer_metrics(lost, "z")["converge"] == 38 * H
+    assert math.isnan(observer_metrics(lost, "z")["converge_events"])

@@ -97,3 +97,23 @@ def test_the_plant_applies_the_thrusters_force(fmus):
     assert abs(log["tau_applied.Z"][-1] - 30.0) <= 3 * q / 2 + 1e-6  # within the quantisation
     assert log["tau_applied.Z"][1] < 0.4 * 30.0  # the lag: well short after 50 ms
     assert log["tau_applied.N"][-1] == 0.0
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"forward": 0.0}, "parameter thruster.forward = 0.0 must be > 0"),
+    ({"reverse": math.inf}, "parameter thruster.reverse = inf must be > 0"),
+    ({"tau": -0.1}, "parameter thruster.tau = -0.1 must be > 0"),
+    ({"deadband": -0.01}, "parameter thruster.deadband = -0.01 must be >= 0 and below the limits"),
+    ({"deadband": 14.0}, "parameter thruster.deadband = 14.0 must be >= 0 and below the limits"),  # = reverse
+    ({"levels": 0}, "parameter thruster.levels = 0 must be a whole number >= 1"),
+    ({"levels": 2.5}, "parameter thruster.levels = 2.5 must be a whole number >= 1"),
+])
+def test_thruster_parameters_are_refused_at_their_bounds_with_the_value(values, message):
+    with pytest.raises(ValueError) as refused:
+        thrusters(**values)
+    assert str(refused.value) == message
+
+
+@pytest.mark.parametrize("values", [{"deadband": 0.0}, {"deadband": 13.99}, {"levels": 1}, {"tau": 1e-6}])
+def test_thruster_parameters_just_inside_their_bounds_are_accepted(values):
+    assert thrusters(**values).thrusters.validate() is not None
