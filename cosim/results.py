@@ -44,7 +44,9 @@ def read_csv(path: str | Path) -> np.ndarray:
     path = Path(path)
     with path.open() as f:
         names = f.readline().strip().split(",")
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        rows = f.read()
+    # a log with no row (a header only) is read as one, not as a table of the wrong width
+    table = np.loadtxt(io.StringIO(rows), delimiter=",", ndmin=2) if rows.strip() else np.empty((0, len(names)))
     data = np.empty(len(table), dtype=[(n, "f8") for n in names])
     for i, n in enumerate(names):
         data[n] = table[:, i]

@@ -47,4 +47,3 @@ class SingularAttitudeError(ValueError):
             f"pitch theta = {math.degrees(theta):.3f} deg reached the Euler singularity at +-90 deg "
             "(Assumption 1); the attitude cannot be propagated"
         )
-        self.theta = theta

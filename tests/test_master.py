@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import shutil
 import subprocess
@@ -292,3 +294,75 @@ def test_a_foreign_pythonfmu_exception_is_shown_as_its_own_text(logged, shown):
     from cosim.fmu import _clean
 
     assert _clean(logged) == shown
+
+
+# -- metrics and result files on arrays made by hand -------------------------------------------------
+def _track(time, z, z_d, psi=None, psi_d=None, tau_z=None) -> np.ndarray:
+    names = ["time", "plant.eta.z", "trajectory.eta_d.z", "plant.eta.psi", "trajectory.eta_d.psi",
+             "plant.tau_applied.Z"]
+    data = np.zeros(len(time), dtype=[(n, "f8") for n in names])
+    for name, column in zip(names, (time, z, z_d, psi, psi_d, tau_z)):
+        if column is not None:
+            data[name] = column
+    return data
+
+
+def test_tracking_errors_keep_their_sign_and_angles_wrap_to_the_nearest_turn():
+    from cosim.metrics import tracking_error
+
+    d = _track([0.0, 1.0, 2.0], [0.5, 0.1, 0.3], [0.4, 0.3, 0.3], psi=[2 * np.pi - 0.1, 0.2, -3.0],
+               psi_d=[0.0, 0.1, 3.0])
+    np.testing.assert_allclose(tracking_error(d, "z"), [0.1, -0.2, 0.0], atol=1e-15)
+    # 2 pi - 0.1 against 0 is 0.1 rad short of the target; -3 against 3 is 2 pi - 6 = 0.283 rad past it
+    np.testing.assert_allclose(tracking_error(d, "psi"), np.degrees([-0.1, 0.1, 2 * np.pi - 6.0]), atol=1e-12)
+
+
+def test_rmse_divides_by_the_horizon_and_chatter_is_the_rms_of_the_force_steps():
+    from cosim.metrics import _plain, chatter, rmse
+
+    late = _track([10.0, 10.5, 11.0, 11.5, 12.0], [0.3] * 5, [0.2] * 5, tau_z=[0.0, 1.0, 0.0, 2.0, 2.0])
+    assert rmse(late, "z") == pytest.approx(0.1, rel=1e-12)  # a run that starts at 10 s: T = 2 s
+    assert chatter(late, "z") == pytest.approx(np.sqrt((1 + 1 + 4 + 0) / 4), rel=1e-12)
+    assert [_plain(x) for x in (None, math.nan, math.inf, -math.inf, 2, 0.5)] == [None] * 4 + [2.0, 0.5]
+    assert isinstance(_plain(2), float)
+
+
+def test_result_files_have_their_names_and_exact_text(tmp_path):
+    from cosim.results import read_summary, update_summary
+
+    update_summary(tmp_path, "s1", "PD", {"complete": True})
+    update_summary(tmp_path, "s1", "RPD", {"complete": False})
+    path = update_summary(tmp_path, "s2", "PD", {"rmse": {"z": 0.5}})
+    expected = {"s1": {"PD": {"complete": True}, "RPD": {"complete": False}}, "s2": {"PD": {"rmse": {"z": 0.5}}}}
+    assert path == tmp_path / "summary.json" and read_summary(tmp_path) == expected
+    assert path.read_text() == json.dumps(expected, indent=2) + "\n"
+    table = np.zeros(2, dtype=[("time", "f8"), ("x", "f8")])
+    table["x"] = [1.5, 1e-20]
+    write_csv(table, tmp_path / "t.csv")
+    assert (tmp_path / "t.csv").read_text() == "time,x\n0,1.5\n0,9.9999999999999995e-21\n"
+    write_csv(table[:0], tmp_path / "empty.csv")
+    assert (tmp_path / "empty.csv").read_text() == "time,x\n"
+    assert len(read_csv(tmp_path / "empty.csv")) == 0
+
+
+def test_the_observer_columns_are_added_only_for_our_controller_and_from_two_rows(fmu_dir):
+    from cosim.observer import analyse
+    from cosim.ssp import System
+
+    system = system_for(fmu_dir, stop=0.1)
+    data = run_system(system).data
+    assert len(data) == 3
+    assert "observer.d.z" in analyse(data[:2], system).dtype.names  # two rows are enough
+    assert analyse(data[:1], system).dtype.names == data.dtype.names
+    foreign = System("no_controller", [c for c in system.components if c.name != "controller"], [])
+    assert analyse(data, foreign).dtype.names == data.dtype.names
+
+
+def test_the_truth_uses_the_controllers_nominal_model_as_bound():
+    from cosim.observer import nominal_model
+
+    values = {"nominal.m": 31.0, "nominal.Ix": 0.4, "nominal.Iy": 0.8, "nominal.Iz": 0.7, "nominal.W": 300.0,
+              "nominal.B": 310.0, "nominal.zB": -0.03, **{f"nominal.d.{f}": 1.0 + i for i, f in enumerate("XYZKMN")}}
+    model = nominal_model(values)
+    assert (model.m, model.Ix, model.Iy, model.Iz, model.W, model.B, model.zB, tuple(model.d)) == \
+        (31.0, 0.4, 0.8, 0.7, 300.0, 310.0, -0.03, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))

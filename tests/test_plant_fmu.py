@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -231,6 +232,8 @@ def test_pitch_reaching_ninety_degrees_is_an_error_not_garbage(fmus):
     with pytest.raises(FmuError, match="Euler singularity") as err:
         simulate(fmus["AuvPlant"], params, steps=400, outputs=["eta.theta"])
     print(err.value)
+    assert re.search(r"pitch theta = -?(89|90)\.\d{3} deg reached the Euler singularity at \+-90 deg \(Assumption "
+                     r"1\); the attitude cannot be propagated", str(err.value)), str(err.value)
 
 
 def test_the_integrated_state_stays_plain_floats():
