@@ -186,3 +186,45 @@ def test_convergence_metrics_when_the_observer_never_converges_or_meets_no_event
     lost["observer.error.z"][80:] = 0.5  # the push is never recovered from
     assert observer_metrics(lost, "z")["converge"] == 38 * H
     assert math.isnan(observer_metrics(lost, "z")["converge_events"])
+
+
+def test_the_truth_equals_its_definition_in_numpy_on_a_tumbling_state():
+    """d_k from the matrix forms (plant/dynamics.py's J, controller/nominal_matrices.py's C, D, g), on
+    five rows of a state with roll, pitch and yaw all moving: no frame or index may be swapped."""
+    from controller.nominal_matrices import evaluate
+    from cosim.observer import nominal_model, true_disturbance
+    from plant.dynamics import J
+
+    rows, h = 5, 0.05
+    k = np.arange(rows)[:, None]
+    eta = np.array([0.1, -0.2, 0.5, 0.15, -0.1, 0.3]) + k * np.array([0.01, 0.02, -0.01, 0.02, 0.015, -0.03])
+    nu = np.array([0.2, -0.1, 0.05, 0.1, -0.2, 0.15]) + k * np.array([0.01, -0.02, 0.03, -0.01, 0.02, 0.01])
+    tau = np.array([3.0, -2.0, 5.0, 0.4, -0.3, 0.2]) + k * 0.1
+    names = [f"plant.eta.{d}" for d in DOFS] + [f"plant.nu.{n}" for n in NU] + \
+        [f"plant.tau_applied.{f}" for f in FORCES]
+    data = np.zeros(rows, dtype=[(n, "f8") for n in names])
+    for j in range(6):
+        data[f"plant.eta.{DOFS[j]}"], data[f"plant.nu.{NU[j]}"] = eta[:, j], nu[:, j]
+        data[f"plant.tau_applied.{FORCES[j]}"] = tau[:, j]
+    values = {"nominal.m": 31.0, "nominal.Ix": 0.4, "nominal.Iy": 0.8, "nominal.Iz": 0.7, "nominal.W": 300.0,
+              "nominal.B": 310.0, "nominal.zB": -0.03, **{f"nominal.d.{f}": 5.0 + i for i, f in enumerate(FORCES)},
+              **{f"Gamma.{d}": 0.5 + 0.1 * i for i, d in enumerate(DOFS)}}
+    model = nominal_model(values)
+    gamma = np.array([values[f"Gamma.{d}"] for d in DOFS])
+    Minv = 1.0 / np.array([model.m, model.m, model.m, model.Ix, model.Iy, model.Iz])
+
+    def sigma_and_drift(i, force):
+        Ji = J(eta[i])
+        z2 = Ji @ nu[i]
+        C, D, g = evaluate(model, eta[i], z2)
+        return z2 + gamma * eta[i], Minv * (np.linalg.solve(Ji.T, force) - C @ z2 - D @ z2 - g) + gamma * z2
+
+    expected = np.full((rows, 6), np.nan)
+    for i in range(1, rows):
+        s0, f0 = sigma_and_drift(i - 1, tau[i])
+        s1, f1 = sigma_and_drift(i, tau[i])
+        expected[i] = (s1 - s0) / h - 0.5 * (f0 + f1)
+    got = true_disturbance(data, values, h)
+    print(got[1])
+    assert np.isnan(got[0]).all()
+    np.testing.assert_allclose(got[1:], expected[1:], rtol=1e-10, atol=1e-10)
