@@ -58,8 +58,9 @@ if MUTATION_RUN:
 
 
 def _mutation_build() -> Path:
-    """Under mutmut, one FMI 2.0 build of the mutated tree for all of its mutants (every mutant is in it,
-    switched at run time), instead of one per mutant's pytest session: keyed by the sources' digest."""
+    """Under mutmut, one build of the mutated tree (both FMI versions) for all of its mutants (every mutant
+    is in it, switched at run time), instead of one per mutant's pytest session: keyed by the sources'
+    digest."""
     root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
     for path in sorted(f for pkg in ("plant", "controller", "fmus") for f in (root / pkg).rglob("*")
@@ -68,7 +69,7 @@ def _mutation_build() -> Path:
     folder = Path(tempfile.gettempdir()) / "auv-cosim-mutation-fmus" / digest.hexdigest()[:16]
     if not folder.exists():
         staged = folder.with_name(f"{folder.name}.{os.getpid()}")
-        build(staged, versions=(2,))
+        build(staged)
         try:
             staged.rename(folder)
         except OSError:  # another mutant's run got there first
@@ -95,7 +96,9 @@ def fmus(fmu_build) -> dict:
 @pytest.fixture(scope="session")
 def fmus3(fmu_build) -> dict:
     """The FMI 3.0 FMUs by model name, built beside the FMI 2.0 ones."""
-    return {p.stem: p for p in build(fmu_build, versions=(3,))}
+    if not MUTATION_RUN:  # a mutation run's build has them already
+        build(fmu_build, versions=(3,))
+    return {p.stem: p for p in sorted((fmu_build / "fmi3").glob("*.fmu"))}
 
 
 def parameter_values(instance: FmuInstance, overrides: dict) -> dict:

@@ -8,7 +8,9 @@ import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -366,3 +368,69 @@ def test_the_truth_uses_the_controllers_nominal_model_as_bound():
     model = nominal_model(values)
     assert (model.m, model.Ix, model.Iy, model.Iz, model.W, model.B, model.zB, tuple(model.d)) == \
         (31.0, 0.4, 0.8, 0.7, 300.0, 310.0, -0.03, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+
+
+def test_campaign_metric_names_give_the_metric_and_its_unit():
+    from cosim.metrics import chatter, compute_metric, rmse, unit
+
+    d = _track([0.0, 0.5, 1.0], [0.3, 0.25, 0.2], [0.2] * 3, psi=[0.1, 0.0, 0.0], psi_d=[0.0] * 3,
+               tau_z=[0.0, 2.0, 1.0])
+    assert compute_metric(d, "rmse.z") == rmse(d, "z") and compute_metric(d, "chatter.z") == chatter(d, "z")
+    assert compute_metric(d, "rmse.psi") == rmse(d, "psi")
+    assert [unit(n) for n in ("rmse.z", "rmse.psi", "int.z", "int.psi", "chatter.z", "d_rms.z", "d_rms.psi",
+                              "d_converge.z")] == ["m", "deg", "N s", "N m s", "N", "m/s2", "rad/s2", "s"]
+    log = _three_events_log()
+    assert [compute_metric(log, f"d_{k}.z") for k in ("converge", "max", "outside")] == [2.375, 0.5, 0.0625]
+
+
+def _three_events_log():
+    from .test_observer_truth import _three_events
+
+    return _three_events()
+
+
+def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does(fmu_dir, tmp_path):
+    from cosim.ssp import pack_ssp
+
+    ssd = write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd")
+    archive = pack_ssp(ssd, tmp_path / "s.ssp")
+    system = read_ssd(archive)
+    assert sorted(Path(c.source).name for c in system.components) == sorted(p.name for p in fmu_dir.glob("*.fmu"))
+    assert all(c.source.startswith("resources/") for c in system.components)
+    assert system.connections == read_ssd(ssd).connections
+    np.testing.assert_array_equal(run_system(system).data, run_system(read_ssd(ssd)).data)
+    packed = ET.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
+    units = {el.get("unit") for el in packed.iter("{http://ssp-standard.org/SSP1/SystemStructureCommon}Real")}
+    assert {"m", "rad", "N", "N.m"} <= units  # the connectors keep their types and units
+
+
+def test_timing_every_call_reports_each_kind_per_component_inside_the_loop(fmu_dir):
+    timings = {}
+    run_system(system_for(fmu_dir, stop=1.0), timings=timings, time_calls=True)
+    per_call = {k: v for k, v in timings.items() if "." in k}
+    assert {f"{kind}.{c}" for kind in ("doStep", "getReal") for c in ("plant", "controller")} <= set(per_call)
+    assert all(v > 0.0 for v in per_call.values()) and sum(per_call.values()) < timings["loop"]
+
+
+def test_fmu_bytes_become_one_folder_per_content(fmus):
+    from cosim.fmu import materialize
+
+    blobs = {p.name: p.read_bytes() for p in fmus.values()}
+    folder = materialize(blobs)
+    assert materialize(dict(reversed(list(blobs.items())))) == folder  # the same content, the same folder
+    assert {p.name: p.read_bytes() for p in folder.glob("*.fmu")} == blobs
+    other = materialize({"AuvPlant.fmu": blobs["AuvPlant.fmu"]})
+    assert other != folder and [p.name for p in other.iterdir()] == ["AuvPlant.fmu"]
+
+
+def test_the_loops_raw_calls_raise_with_the_fmus_reason(fmus):
+    from cosim.fmu import FmuError, FmuInstance
+
+    with FmuInstance(fmus["AuvPlant"], "raw", {"noise": False}) as f:
+        write, read, step = f.writer(["tau.Z"]), f.reader(["eta.z"]), f.stepper(0.05)
+        write([math.nan])
+        with pytest.raises(FmuError, match=r"raw \(AuvPlant.fmu\): doStep failed at t = 0.0000 s: .*tau.Z"):
+            step(0.0)
+        with pytest.raises(FmuError, match="refusing to step after an earlier failure"):
+            step(0.05)
+        assert read() == [0.0]  # reading is still allowed, and gives the last good state
