@@ -434,3 +434,42 @@ def test_the_loops_raw_calls_raise_with_the_fmus_reason(fmus):
         with pytest.raises(FmuError, match="refusing to step after an earlier failure"):
             step(0.05)
         assert read() == [0.0]  # reading is still allowed, and gives the last good state
+
+
+def test_the_ssd_reader_names_what_is_wrong_and_reads_a_half_given_transformation(fmu_dir, tmp_path):
+    text = write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd").read_text()
+    cases = {
+        "twice": (text.replace('endConnector="eta.x"', 'endConnector="eta.y"', 1),
+                  "input controller.eta.y is fed by two connections, from plant.y.x and from plant.y.y"),
+        "unknown": (text.replace('startElement="plant" startConnector="y.x"', 'startElement="rudder" '
+                                 'startConnector="y.x"', 1),
+                    "connection rudder.y.x -> controller.eta.x names component 'rudder', which is not in the system"),
+    }
+    for name, (bad, message) in cases.items():
+        (tmp_path / f"{name}.ssd").write_text(bad)
+        with pytest.raises(SspError) as err:
+            read_ssd(tmp_path / f"{name}.ssd")
+        assert str(err.value) == f"{tmp_path / name}.ssd: {message}"
+    # a LinearTransformation that gives only its factor, or only its offset: the other keeps its default
+    lt = "{http://ssp-standard.org/SSP1/SystemStructureCommon}LinearTransformation"
+    for attrib, expected in (({"factor": "3.0"}, (3.0, 0.0)), ({"offset": "0.25"}, (1.0, 0.25))):
+        root = ET.fromstring(text)
+        first = next(root.iter("{http://ssp-standard.org/SSP1/SystemStructureDescription}Connection"))
+        ET.SubElement(first, lt, attrib)
+        (tmp_path / "lt.ssd").write_bytes(ET.tostring(root))
+        con = read_ssd(tmp_path / "lt.ssd").connections[0]
+        assert (con.factor, con.offset) == expected
+
+
+def test_an_integer_given_for_a_real_parameter_is_written_as_a_real(fmu_dir, tmp_path):
+    """The SSD writer's own guard, for a System built by hand (build_system converts already)."""
+    from cosim.scenario import variable_types
+    from cosim.ssp import Component, System, write_ssd
+
+    fmus = {"plant": fmu_dir / "AuvPlant.fmu"}
+    system = System("ints", [Component("plant", str(fmus["plant"]), {"m": 28, "seed": 4, "noise": False})], [])
+    root = ET.parse(write_ssd(system, tmp_path / "s.ssd", variable_types(fmus))).getroot()
+    values = {p.get("name"): (p[0].tag.split("}")[1], p[0].get("value"))
+              for p in root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")}
+    assert values == {"m": ("Real", "28.0"), "seed": ("Integer", "4"), "noise": ("Boolean", "false")}
+    assert read_ssd(tmp_path / "s.ssd").component("plant").parameters == {"m": 28.0, "seed": 4, "noise": False}
