@@ -20,7 +20,7 @@ from cosim.master import COMMAND_DELAY, CosimError, run_system
 from cosim.metrics import summarize
 from cosim.results import read_csv, read_summary, write_csv
 from cosim.scenario import Scenario, ScenarioError, build_system, dump_scenario, load_scenario, write_system
-from cosim.ssp import SspError, read_ssd
+from cosim.ssp import Connection, SspError, read_ssd
 
 REFERENCE = Path(__file__).parent / "reference"
 REFERENCE_COLUMNS = ["time", "plant.eta.z", "plant.eta.psi", "plant.tau_applied.Z", "plant.tau_applied.N",
@@ -473,3 +473,50 @@ def test_an_integer_given_for_a_real_parameter_is_written_as_a_real(fmu_dir, tmp
               for p in root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")}
     assert values == {"m": ("Real", "28.0"), "seed": ("Integer", "4"), "noise": ("Boolean", "false")}
     assert read_ssd(tmp_path / "s.ssd").component("plant").parameters == {"m": 28.0, "seed": 4, "noise": False}
+
+
+def test_bad_parameter_bindings_are_named(fmu_dir, tmp_path):
+    text = write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd").read_text()
+    first = text.index("<ssd:ParameterBinding>")
+    cases = {
+        "external": (text[:first] + '<ssd:ParameterBinding source="values.ssv">' + text[first + 22:],
+                     "component 'controller' binds an external parameter file (values.ssv); only inline "
+                     "ssd:ParameterValues are supported"),
+        "untyped": (text.replace('<ssv:Real value="0.05" />', "", 1),
+                    "parameter controller.Ts has no typed value"),
+        "bad": (text.replace('<ssv:Real value="0.05" />', '<ssv:Real value="fast" />', 1),
+                "parameter controller.Ts has a bad Real value 'fast'"),
+        "unknown type": (text.replace('<ssv:Real value="0.05" />', '<ssv:Float64 value="0.05" />', 1),
+                         "parameter controller.Ts has a bad Float64 value '0.05'"),
+    }
+    for name, (bad, message) in cases.items():
+        assert bad != text, name
+        (tmp_path / f"{name}.ssd").write_text(bad)
+        with pytest.raises(SspError) as err:
+            read_ssd(tmp_path / f"{name}.ssd")
+        assert str(err.value) == f"{tmp_path / name}.ssd: {message}"
+    (tmp_path / "text.ssd").write_text(text.replace('<ssv:Real value="0.05" />', '<ssv:String value="0.05" />', 1))
+    assert read_ssd(tmp_path / "text.ssd").component("controller").parameters["Ts"] == "0.05"
+
+
+def test_parameter_starts_come_back_in_their_python_types(fmus):
+    from cosim.scenario import parameter_starts
+
+    plant, controller = parameter_starts(fmus["AuvPlant"]), parameter_starts(fmus["StaController"])
+    assert (plant["seed"], plant["sensors"], plant["noise"], plant["m"]) == (0, 0, True, 28.0)
+    assert [type(plant[n]) for n in ("seed", "noise", "m")] == [int, bool, float]
+    assert (controller["controlled.x"], controller["controlled.z"], controller["law"]) == (False, True, 2)
+
+
+def test_a_written_system_keeps_its_step_and_its_fmus_and_names_an_unknown_variable(fmu_dir, tmp_path):
+    from cosim.ssp import Component, System
+
+    system = system_for(fmu_dir, stop=1.0, step=0.1)
+    again = read_ssd(write_system(system, tmp_path / "sub" / "s.ssd"))
+    assert (again.step_size, again.stop_time) == (0.1, 1.0)
+    assert [again.fmu_path(c).resolve() for c in again.components] == \
+        [system.fmu_path(c).resolve() for c in system.components]
+    wrong = System("wrong", [Component("plant", str(fmu_dir / "AuvPlant.fmu"), {})],
+                   [Connection("plant", "eta.z", "plant", "rudder.angle")])
+    with pytest.raises(ScenarioError, match=r"^no type known for plant.rudder.angle; is it a variable of .*Plant.fmu\?$"):
+        write_system(wrong, tmp_path / "wrong.ssd")
