@@ -518,5 +518,6 @@ def test_a_written_system_keeps_its_step_and_its_fmus_and_names_an_unknown_varia
         [system.fmu_path(c).resolve() for c in system.components]
     wrong = System("wrong", [Component("plant", str(fmu_dir / "AuvPlant.fmu"), {})],
                    [Connection("plant", "eta.z", "plant", "rudder.angle")])
-    with pytest.raises(ScenarioError, match=r"^no type known for plant.rudder.angle; is it a variable of .*Plant.fmu\?$"):
+    unknown = r"^no type known for plant.rudder.angle; is it a variable of .*AuvPlant.fmu\?$"
+    with pytest.raises(ScenarioError, match=unknown):
         write_system(wrong, tmp_path / "wrong.ssd")
