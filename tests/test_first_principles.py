@@ -101,3 +101,36 @@ def test_a_wrapped_and_an_unwrapped_heading_give_the_same_controller_outputs(fmu
     assert np.sign(plain[:, 7]).tolist() == np.sign(wrapped[:, 7]).tolist()  # d_hat.psi keeps its sign
     np.testing.assert_allclose(wrapped, plain, rtol=1e-9, atol=1e-9)
     print(f"largest difference across the seam: {np.max(np.abs(wrapped - plain)):.1e}")
+
+
+# -- the parameter files as data -----------------------------------------------------------------------
+def test_a_parameter_set_is_every_number_of_its_file_flat(tmp_path):
+    import json
+
+    from plant.parameters import VEHICLE_DIR, load_vehicle, parameter_set
+
+    data = json.loads((VEHICLE_DIR / "leonard.json").read_text())
+    groups = ("parameters", "sensors", "actuators", "sensor_chain", "thrusters")
+    expected = {n: float(e["value"]) for g in groups for n, e in data[g].items()}
+    assert parameter_set("leonard") == expected and len(expected) > 60
+    assert load_vehicle("leonard").with_values(m=30.0, B=280.0).as_dict() == \
+        {**load_vehicle("leonard").as_dict(), "m": 30.0, "B": 280.0}
+    # a file with only the vehicle: the other groups are simply absent
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps({"parameters": data["parameters"]}))
+    assert parameter_set(bare) == {n: float(e["value"]) for n, e in data["parameters"].items()}
+    odd = tmp_path / "odd.json"
+    odd.write_text(json.dumps({"parameters": {**data["parameters"], "fins": {"value": 2}}}))
+    with pytest.raises(ValueError) as err:
+        load_vehicle(odd)
+    assert str(err.value) == f"{odd}: unknown parameters ['fins'], missing parameters []"
+    short = dict(data["parameters"])
+    del short["Nrr"]
+    odd.write_text(json.dumps({"parameters": short}))
+    with pytest.raises(ValueError) as err:
+        load_vehicle(odd)
+    assert str(err.value) == f"{odd}: unknown parameters [], missing parameters ['Nrr']"
+    known = ", ".join(sorted(p.stem for p in VEHICLE_DIR.glob("*.json")))
+    with pytest.raises(FileNotFoundError) as err:
+        parameter_set("nautilus")
+    assert str(err.value) == f"no vehicle parameter set 'nautilus' (known: {known})" and "leonard" in known

@@ -228,3 +228,57 @@ def test_the_truth_equals_its_definition_in_numpy_on_a_tumbling_state():
     print(got[1])
     assert np.isnan(got[0]).all()
     np.testing.assert_allclose(got[1:], expected[1:], rtol=1e-10, atol=1e-10)
+
+
+def test_sliding_is_a_step_below_h_k2_over_2_and_needs_our_controller_and_plant():
+    """K2.z = 4, h = 0.05: the estimate may move by h K2/2 = 0.1 per sample at the most; a step of 0.1
+    is the observer saturated (not sliding), 0.05 and 0.01 are inside the band. The logged d_hat
+    describes the interval one row earlier."""
+    from cosim.observer import DOFS as OBS_DOFS
+
+    rows, h = 6, 0.05
+    names = [f"plant.eta.{d}" for d in DOFS] + [f"plant.nu.{n}" for n in NU] + \
+        [f"plant.tau_applied.{f}" for f in FORCES] + [f"controller.d_hat.{d}" for d in OBS_DOFS]
+    data = np.zeros(rows, dtype=[(n, "f8") for n in names])
+    data["controller.d_hat.z"] = [0.0, 0.0, 0.05, 0.15, 0.25, 0.26]
+    values = {"nominal.m": 28.0, "nominal.Ix": 0.35, "nominal.Iy": 0.69, "nominal.Iz": 0.65, "nominal.W": 274.68,
+              "nominal.B": 283.68, "nominal.zB": -0.02, **{f"nominal.d.{f}": 10.0 for f in FORCES},
+              **{f"{g}.{d}": v for d in DOFS for g, v in (("Gamma", 1.0), ("L", 1.0), ("K1", 5.0), ("K2", 4.0))}}
+    out = with_observer_truth(data, values, h)
+    np.testing.assert_array_equal(out["observer.d_hat.z"], [0.0, 0.05, 0.15, 0.25, 0.26, np.nan])
+    np.testing.assert_array_equal(out["observer.sliding.z"], [np.nan, 1.0, 0.0, 0.0, 1.0, np.nan])
+    np.testing.assert_array_equal(out["observer.error.z"], out["observer.d_hat.z"] - out["observer.d.z"])
+    for missing in ("controller.d_hat.z", "plant.tau_applied.Z"):
+        kept = [n for n in names if n != missing]
+        assert with_observer_truth(data[kept], values, h).dtype.names == tuple(kept)
+
+
+def test_convergence_search_ends_at_the_last_sample_that_leaves_a_whole_hold():
+    """One event, h = 0.0625 (8-sample window, 16-sample hold), 80 rows: the last start that leaves a
+    whole hold is row 79 - 16 = 63. An error that falls to 0 at row 56 is inside from row 63: found;
+    from row 57 on it is found by no start. A log that starts at 10 s and one that is inside from its
+    first sample after a NaN, count from the event too."""
+    def times(error, t0=0.0):
+        log = _log(np.asarray(error, float), np.ones(len(error)))
+        log["time"] += t0
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            return convergence_times(log, "z")
+
+    assert times([1.0] * 56 + [0.0] * 24) == [62 * H]
+    assert math.isnan(times([1.0] * 57 + [0.0] * 23)[0])
+    assert times([1.0] * 56 + [0.0] * 24, t0=10.0) == [62 * H]
+    quiet = [0.0] * 40
+    quiet[0] = math.nan  # row 0 has no estimate: its window is 0/0, and it lies before the first event
+    assert times(quiet) == [0.0]
+    # two events: the first is judged before the second begins, not after it
+    log = _log(np.array([1.0] * 20 + [0.0] * 100), np.ones(120), pushing_rows=range(50, 60))
+    assert convergence_times(log, "z") == [26 * H, 0.0]  # inside from row 27, held to row 42 < 50
+    late = _log(np.array([1.0] * 45 + [0.0] * 75), np.ones(120), pushing_rows=range(50, 60))
+    assert math.isnan(convergence_times(late, "z")[0])  # its error settles only after the push began
+
+
+def test_the_window_is_one_sample_when_the_step_is_half_a_second_or_more():
+    log = _log(np.array([1.0, 1.0, 0.0, 0.0, 0.0]), np.ones(5))
+    log["time"] = np.arange(5) * 0.5  # WINDOW 0.5 s = 1 sample, HOLD 1 s = 2 samples
+    assert convergence_times(log, "z") == [0.5]
