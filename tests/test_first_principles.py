@@ -134,3 +134,15 @@ def test_a_parameter_set_is_every_number_of_its_file_flat(tmp_path):
     with pytest.raises(FileNotFoundError) as err:
         parameter_set("nautilus")
     assert str(err.value) == f"no vehicle parameter set 'nautilus' (known: {known})" and "leonard" in known
+
+
+def test_the_matrix_forms_take_the_vehicles_buoyancy_unless_told_another():
+    from plant.dynamics import potential_energy, restoring
+    from plant.parameters import load_vehicle
+
+    v = load_vehicle("leonard")
+    eta = np.array([0.0, 0.0, 0.5, 0.2, -0.1, 0.3])
+    np.testing.assert_array_equal(restoring(v, eta), restoring(v, eta, B=v.B))
+    assert potential_energy(v, eta) == potential_energy(v, eta, B=v.B)
+    assert not np.array_equal(restoring(v, eta, B=v.B + 10.0), restoring(v, eta))
+    assert potential_energy(v, eta, B=v.B + 10.0) != potential_energy(v, eta)

@@ -117,3 +117,14 @@ def test_thruster_parameters_are_refused_at_their_bounds_with_the_value(values, 
 @pytest.mark.parametrize("values", [{"deadband": 0.0}, {"deadband": 13.99}, {"levels": 1}, {"tau": 1e-6}])
 def test_thruster_parameters_just_inside_their_bounds_are_accepted(values):
     assert thrusters(**values).thrusters.validate() is not None
+
+
+def test_a_command_at_the_dead_band_passes_and_each_direction_quantises_on_its_own_limit():
+    """Identity allocation: the dead band 0.4 N lets 0.4 N through; 0.5 N forward is quantised on the
+    forward limit (21.6 N / 127 levels), -0.5 N on the reverse one (14 N / 127)."""
+    state = thrusters()
+    identity = [[1.0 if i == j else 0.0 for j in range(6)] for i in range(6)]
+    got = state.thrusters.command([0.4, 0.39, 0.5, -0.5, 0.0, -0.4], identity)
+    forward, reverse = 21.6 / 127, 14.0 / 127
+    assert got == pytest.approx([round(0.4 / forward) * forward, 0.0, round(0.5 / forward) * forward,
+                                 -round(0.5 / reverse) * reverse, 0.0, -round(0.4 / reverse) * reverse], rel=1e-12)
