@@ -327,3 +327,46 @@ def test_bad_trajectory_parameters(fmus, params, needle):
 def test_bad_disturbance_parameters(fmus):
     with pytest.raises(FmuError, match="pulse3.dof"):
         FmuInstance(fmus["Disturbance"], "bad", {"pulse3.dof": 9})
+
+
+def test_pulses_and_references_refuse_bad_values_by_name():
+    from controller.disturbance import Pulse
+    from controller.laws import _six
+    from controller.trajectory import DEFAULT_WAYPOINTS, Reference
+
+    for dof in (0, 5):
+        assert Pulse(t0=1.0, duration=2.0, dof=dof, amplitude=3.0).validate() is not None
+    cases = [(dict(dof=6), "pulse.dof = 6 must be 0..5 (X Y Z K M N)"),
+             (dict(dof=-1), "pulse.dof = -1 must be 0..5 (X Y Z K M N)"),
+             (dict(duration=0.0), "pulse.duration = 0.0 must be > 0"),
+             (dict(t0=math.inf), "pulse.t0 = inf is not finite"),
+             (dict(amplitude=math.nan), "pulse.amplitude = nan is not finite")]
+    for change, message in cases:
+        with pytest.raises(ValueError) as err:
+            Pulse(**{**dict(t0=1.0, duration=2.0, dof=2, amplitude=3.0), **change}).validate()
+        assert str(err.value) == message
+    with pytest.raises(ValueError) as err:
+        Pulse(t0=1.0, duration=-1.0, dof=2, amplitude=3.0).validate("pulse4")
+    assert str(err.value) == "pulse4.duration = -1.0 must be > 0"
+    with pytest.raises(ValueError) as err:
+        Reference({"z": [(0.0, 0.2)], "rudder": [(0.0, 1.0)]})
+    assert str(err.value) == "unknown DOF ['rudder'] in waypoints; DOF are ('x', 'y', 'z', 'phi', 'theta', 'psi')"
+    with pytest.raises(ValueError, match=r"^psi: waypoint times must increase, got 2.0 then 1.0$"):
+        Reference({"psi": [(2.0, 0.0), (1.0, 0.5)]})
+    held = Reference({"z": [(0.0, 0.7)]})
+    assert [list(v) for v in held(3.0)] == [[0.0, 0.0, 0.7, 0.0, 0.0, 0.0], [0.0] * 6, [0.0] * 6]
+    assert [list(v) for v in Reference()(12.0)] == [list(v) for v in Reference(DEFAULT_WAYPOINTS)(12.0)]
+    assert _six(2) == [2.0] * 6 and _six((1, 2, 3, 4, 5, 6)) == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+
+
+def test_a_non_finite_input_is_refused_naming_the_input():
+    from controller.laws import Controller
+
+    c = Controller(law="RPD")
+    zero = [0.0] * 6
+    for name in ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot"):
+        args = {n: list(zero) for n in ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot")}
+        args[name][2] = math.nan
+        with pytest.raises(ValueError) as err:
+            c.update(*args.values())
+        assert str(err.value) == f"input {name} = [0.0, 0.0, nan, 0.0, 0.0, 0.0] is not finite"

@@ -100,3 +100,19 @@ def test_jacobi_with_delay_1_estimates_as_well_as_gauss_seidel_with_delay_0(fmus
     right = results[("gauss-seidel", 0)], results[("jacobi", 1)]
     assert max(right) < 2e-3 and math.isclose(*right, rel_tol=0.5, abs_tol=2e-4)
     assert results[("jacobi", 0)] > 3 * max(right)  # told the wrong delay, the observer is off
+
+
+def test_levant_shortfall_words_in_full_and_k2_at_exactly_twice_l_falls_short():
+    assert levant_shortfall("z", 10.0, 2.0, 1.0) == (
+        "K2.z = 2 is below what the declared L.z = 1 needs: K2/2 must exceed L, so K2 > 2 (0 % more); "
+        "convergence is not guaranteed")
+    assert levant_shortfall("psi", 10.0, 4.4, 4.0) == (
+        "K2.psi = 4.4 is below what the declared L.psi = 4 needs: K2/2 must exceed L, so K2 > 8 (82 % more); "
+        "convergence is not guaranteed")
+    assert levant_shortfall("z", 1.5, 2.2, 1.0).endswith("= 9.165 (511 % more); convergence is not guaranteed")
+
+
+def test_sign_is_zero_at_zero():
+    from controller.observer import sign
+
+    assert [sign(x) for x in (-0.5, -1e-300, 0.0, -0.0, 1e-300, 0.5)] == [-1.0, -1.0, 0.0, 0.0, 1.0, 1.0]
