@@ -146,3 +146,18 @@ def test_the_matrix_forms_take_the_vehicles_buoyancy_unless_told_another():
     assert potential_energy(v, eta) == potential_energy(v, eta, B=v.B)
     assert not np.array_equal(restoring(v, eta, B=v.B + 10.0), restoring(v, eta))
     assert potential_energy(v, eta, B=v.B + 10.0) != potential_energy(v, eta)
+
+
+def test_the_restoring_forces_are_the_gradient_of_the_potential_energy_at_any_attitude():
+    """g(eta) = J(eta)^T dU/deta: Fossen's restoring forces and moments in the body frame are the gradient of
+    the gravity and buoyancy potential, mapped by the kinematics; at a tumbling attitude, with the CG and
+    CB off every axis, so no roll, pitch or yaw term can hide."""
+    from plant.dynamics import J, potential_energy, restoring
+    from plant.parameters import load_vehicle
+
+    v = load_vehicle("leonard").with_values(xG=0.01, yG=-0.02, zG=0.03, xB=-0.015, yB=0.01, zB=-0.02, B=290.0)
+    eta = np.array([0.3, -0.2, 0.8, 0.35, -0.25, 1.1])
+    step = 1e-6
+    gradient = np.array([(potential_energy(v, eta + step * e) - potential_energy(v, eta - step * e)) / (2 * step)
+                         for e in np.eye(6)])
+    np.testing.assert_allclose(J(eta).T @ gradient, restoring(v, eta), rtol=1e-6, atol=1e-6)
