@@ -370,3 +370,44 @@ def test_a_non_finite_input_is_refused_naming_the_input():
         with pytest.raises(ValueError) as err:
             c.update(*args.values())
         assert str(err.value) == f"input {name} = [0.0, 0.0, nan, 0.0, 0.0, 0.0] is not finite"
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Controller(law="LQR"), "unknown law 'LQR'; known laws: PD, PID, RPD, BS, RBS"),
+    (lambda: Controller(delay=2), "parameter delay = 2 must be 0 (Gauss-Seidel, controller first) or 1 (Jacobi) "
+                                  "samples"),
+    (lambda: Controller(tau_max=(10.0,) * 5 + (0.0,)), "actuator limits tau_max = (10.0, 10.0, 10.0, 10.0, 10.0, "
+                                                      "0.0) must all be > 0"),
+    (lambda: Controller(law="PD", gains=Gains(Kp=(1.0, 1.0, 1.0, 0.0, 1.0, 1.0)), controlled=(True,) * 6),
+     "gain Kp.phi = 0.0 must be > 0 for PD (positive definite)"),
+    (lambda: Controller(law="BS", gains=Gains(Upsilon=(1.0, 1.0, 1.0, 1.0, -1.0, 1.0)), controlled=(True,) * 6),
+     "gain Upsilon.theta = -1.0 must be > 0 for BS (positive definite)"),
+    (lambda: Controller(law="RPD", gains=Gains(beta_BS=-0.1)), "gain beta_BS = -0.1 must be >= 0"),
+    (lambda: NominalModel(m=0.0), "parameter nominal.m = 0.0 must be > 0"),
+    (lambda: NominalModel(d=(1.0, 1.0, 1.0, 1.0, -0.5, 1.0)), "parameter nominal.d.M = -0.5 must be >= 0"),
+    (lambda: NominalModel(zB=math.nan), "parameter nominal.zB = nan is not finite"),
+])
+def test_the_controllers_parameters_are_refused_with_their_value(make, message):
+    with pytest.raises(ValueError) as err:
+        make()
+    assert str(err.value) == message
+
+
+def test_the_observers_gains_and_substeps_are_refused_with_their_value_and_zero_damping_is_allowed():
+    from controller.observer import StaObserver
+
+    for name, gains in (("K1", ([1.0] * 5 + [0.0], [1.0] * 6, [1.0] * 6)),
+                        ("K2", ([1.0] * 6, [1.0, -2.0] + [1.0] * 4, [1.0] * 6)),
+                        ("Gamma", ([1.0] * 6, [1.0] * 6, [1.0, 1.0, 0.0, 1.0, 1.0, 1.0]))):
+        with pytest.raises(ValueError) as err:
+            StaObserver(*gains, h=0.05)
+        index = {"K1": 5, "K2": 1, "Gamma": 2}[name]
+        bad = {"K1": 0.0, "K2": -2.0, "Gamma": 0.0}[name]
+        assert str(err.value) == f"observer gain {name}[{index}] = {bad!r} must be > 0 (the STA needs " \
+                                 "positive-definite gains)"
+    with pytest.raises(ValueError) as err:
+        StaObserver([1.0] * 6, [1.0] * 6, [1.0] * 6, h=0.05, substeps=1.5)
+    assert str(err.value) == "observer substeps = 1.5 must be an integer >= 1"
+    fresh = StaObserver([1.0] * 6, [1.0] * 6, [1.0] * 6, h=0.05)
+    assert (fresh.substeps, fresh.sigma_hat, fresh.d_hat) == (1, [0.0] * 6, [0.0] * 6)
+    assert NominalModel(d=(0.0,) * 6).d == (0.0,) * 6

@@ -161,3 +161,17 @@ def test_the_restoring_forces_are_the_gradient_of_the_potential_energy_at_any_at
     gradient = np.array([(potential_energy(v, eta + step * e) - potential_energy(v, eta - step * e)) / (2 * step)
                          for e in np.eye(6)])
     np.testing.assert_allclose(J(eta).T @ gradient, restoring(v, eta), rtol=1e-6, atol=1e-6)
+
+
+def test_the_payload_hangs_a_rope_length_below_its_attachment_point_at_any_attitude(fmus):
+    """payload.depth = z + (R(phi, theta, psi) r)_z + L, read from the FMU at a tilted, turned start."""
+    from plant.dynamics import Rzyx
+
+    r, L = np.array([0.12, -0.07, 0.14]), 0.6
+    eta0 = {"eta0.z": 0.4, "eta0.phi": 0.3, "eta0.theta": -0.2, "eta0.psi": 1.0}
+    params = {**eta0, "payload.x": r[0], "payload.y": r[1], "payload.z": r[2], "rope.L": L, "noise": False}
+    with FmuInstance(fmus["AuvPlant"], "hanging", params) as plant:
+        depth = plant.get(["payload.depth"])[0]
+    expected = 0.4 + (Rzyx(0.3, -0.2, 1.0) @ r)[2] + L
+    print(f"payload depth {depth:.12f} m, expected {expected:.12f} m")
+    assert depth == pytest.approx(expected, abs=1e-12)
