@@ -12,8 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cosim.fmu import FmuError, FmuInstance
+from plant.auv import Auv, Payload, ScenarioPhysics
 from plant.dynamics import J, Rzyx, Tzyx, kinetic_energy, potential_energy
-from plant.parameters import VEHICLE_PARAMETERS, Vehicle
+from plant.parameters import VEHICLE_PARAMETERS, Vehicle, load_vehicle
+from plant.sensors import Sensors
 
 from .conftest import simulate
 
@@ -312,3 +314,35 @@ def test_the_definiteness_check_and_the_inverse_name_what_fails():
     assert cholesky_failure([[1.0, 2.0], [2.0, 1.0]]) == (1, -3.0)
     with pytest.raises(ZeroDivisionError, match="^the matrix is singular$"):
         inverse([[1.0, 2.0], [2.0, 4.0]])
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Payload(m=-1.0).validate(), "parameter payload.m = -1.0 must be >= 0"),
+    (lambda: Payload(m=1.0, rho=0.0).validate(), "parameter payload.rho = 0.0 must be > 0"),
+    (lambda: Payload(L=-0.1).validate(), "parameter rope.L = -0.1 must be >= 0"),
+    (lambda: Payload(rho_water=0.0).validate(), "parameter rho_water = 0.0 must be > 0"),
+    (lambda: Payload(floor_z=math.inf).validate(), "floor.z = inf is not a finite number"),
+    (lambda: Payload(r=(math.nan, 0.0, 0.0)).validate(), "payload.x = nan is not a finite number"),
+    (lambda: Payload(r=(0.0, math.nan, 0.0)).validate(), "payload.y = nan is not a finite number"),
+    (lambda: Payload(r=(0.0, 0.0, -math.inf)).validate(), "payload.z = -inf is not a finite number"),
+    (lambda: ScenarioPhysics(floater_B=math.nan).validate(), "floater.B = nan is not a finite number"),
+    (lambda: ScenarioPhysics(extra_damping=(0, 0, 0, -1.0, 0, 0)).validate(),
+     "parameter extra_damping.K = -1.0 must be > -1 (damping may not turn negative)"),
+    (lambda: ScenarioPhysics(tau_max=(1, 1, 1, 1, 0.0, 1)).validate(), "parameter tau_max.M = 0.0 must be > 0"),
+    (lambda: Sensors(sigma=(0.0,) * 11 + (-0.1,)).validate(), "parameter sigma.r = -0.1 must be >= 0"),
+    (lambda: Sensors(resolution=(0.0,) * 5 + (math.inf,) + (0.0,) * 6).validate(),
+     "parameter resolution.psi = inf must be >= 0"),
+    (lambda: Sensors(heave_tau=-0.1).validate(), "parameter heave.tau = -0.1 must be >= 0"),
+    (lambda: Auv(load_vehicle("leonard")).step(0.0, [0.0] * 6, [0.0] * 6), "communication step 0.0 must be > 0"),
+    (lambda: Auv(load_vehicle("leonard")).step(math.inf, [0.0] * 6, [0.0] * 6), "communication step inf must be > 0"),
+])
+def test_the_plants_scenario_and_sensor_parameters_are_refused_with_their_value(make, message):
+    with pytest.raises(ValueError) as err:
+        make()
+    assert str(err.value) == message
+
+
+def test_the_plants_parameters_just_inside_their_bounds_are_accepted():
+    assert Payload(m=0.0, L=0.0, rho=1e-9, rho_water=1e-9).validate()
+    assert ScenarioPhysics(extra_damping=(-0.99,) * 6, tau_max=(1e-9,) * 6).validate()
+    assert Sensors(sigma=(0.0,) * 12, resolution=(0.0,) * 12, heave_tau=0.0).validate()
