@@ -111,43 +111,41 @@ def agreement(summary: dict) -> tuple[list[str], list[str]]:
     return inside, outside
 
 
-def _rmse_tables(summary: dict, setting: str) -> list[str]:
-    """Tables 2 and 4 (RMSE) with their orderings, and how many entries are within a factor of 3."""
-    sc = list(PAPER_SCENARIOS)
+def _agreement_line(summary: dict, prefix: str = "") -> list[str]:
     inside, outside = agreement(summary)
-    lines = [f"{setting}: {len(inside)} of {len(inside) + len(outside)} RMSE entries of Tables 2 and 4 are within "
-             f"a factor of 3 of the paper's; outside: {', '.join(outside) or 'none'}.", ""]
-    lines += _table(f"Table 2 ({setting}): RMSE, PD, PID and RPD", "rmse", PAPER_RMSE, summary, ("PD", "PID", "RPD"),
-                    sc, 4, "z in m, psi in deg")
-    lines += _orderings("rmse", PAPER_RMSE, summary, [("RPD", "PD"), ("RPD", "PID")], sc)
-    lines += [""] + _table(f"Table 4 ({setting}): RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"),
-                           sc[:2], 4, "z in m, psi in deg")
-    lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
-    return lines + [""]
+    return [f"{prefix}{len(inside)} of {len(inside) + len(outside)} RMSE entries of Tables 2 and 4 are within a "
+            f"factor of 3 of the paper's; outside: {', '.join(outside) or 'none'}.", ""]
+
+
+def _table2(summary: dict, label: str = "") -> list[str]:
+    sc = list(PAPER_SCENARIOS)
+    return _table(f"Table 2{label}: RMSE, PD, PID and RPD", "rmse", PAPER_RMSE, summary, ("PD", "PID", "RPD"), sc, 4,
+                  "z in m, psi in deg") + _orderings("rmse", PAPER_RMSE, summary, [("RPD", "PD"), ("RPD", "PID")], sc)
+
+
+def _table4(summary: dict, label: str = "") -> list[str]:
+    sc = list(PAPER_SCENARIOS)[:2]
+    return [""] + _table(f"Table 4{label}: RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"), sc, 4,
+                         "z in m, psi in deg") + _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc)
 
 
 def tables_markdown(summary: dict, realistic: dict | None = None) -> str:
     sc = list(PAPER_SCENARIOS)
-    inside, outside = agreement(summary)
-    lines = ["# Tables 2-5: this simulation beside the paper's experiments", "",
-             f"{len(inside)} of {len(inside) + len(outside)} RMSE entries of Tables 2 and 4 are within a factor of 3 "
-             f"of the paper's; outside: {', '.join(outside) or 'none'}.", ""]
-    lines += _table("Table 2: RMSE, PD, PID and RPD", "rmse", PAPER_RMSE, summary, ("PD", "PID", "RPD"), sc, 4,
-                    "z in m, psi in deg")
-    lines += _orderings("rmse", PAPER_RMSE, summary, [("RPD", "PD"), ("RPD", "PID")], sc)
+    lines = ["# Tables 2-5: this simulation beside the paper's experiments", ""] + _agreement_line(summary)
+    lines += _table2(summary)
     lines += [""] + _table("Table 3: INT, integral of |tau|", "int", PAPER_INT, summary, ("PD", "PID", "RPD"), sc,
                            0, "depth in N s, yaw in N m s; ours integrate the applied body-frame Z and N")
     lines += _orderings("int", PAPER_INT, summary, [("RPD", "PD")], sc)
     lines += [""] + _table("Table 3b (this simulation only): chatter, the RMS of the applied force's change per "
                            "sample", "chatter", {}, summary, ("PD", "PID", "RPD", "BS", "RBS"), sc, 3,
                            "depth in N, yaw in N m; the paper's column is empty: it reports no such measure")
-    lines += [""] + _table("Table 4: RMSE, BS and RBS", "rmse", PAPER_RMSE, summary, ("BS", "RBS"), sc[:2], 4,
-                           "z in m, psi in deg")
-    lines += _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc[:2])
+    lines += _table4(summary)
     lines += [""] + _observer_table(summary, sc)
     if realistic:
+        setting = "sensor chain and thrusters"
         lines += ["", "## Leonard's sensor chain and thrusters (plant sensors = 1, thrusters = 1)", ""]
-        lines += _rmse_tables(realistic, "sensor chain and thrusters")
+        lines += _agreement_line(realistic, f"{setting}: ") + _table2(realistic, f" ({setting})")
+        lines += _table4(realistic, f" ({setting})") + [""]
     return "\n".join(lines) + "\n"
 
 
