@@ -204,16 +204,14 @@ class FmuInstance:
         """A function returning the current values of ``names``: one fmi2GetReal (fmi3GetFloat64) into
         buffers made once."""
         vrs = self.value_references(names)
-        n = len(vrs)
-        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
-        call, component = self._slave._functions[self._api.raw(self._api.getter)], self._slave.component
-        extra = () if self.fmi == "2" else (n,)  # FMI 3.0 passes the number of values too
+        method = self._api.getter
+        call, args, buf = self._raw_values(method, vrs)
 
         def read() -> list[float]:
             seen = len(self.messages)
-            status = call(component, refs, n, buf, *extra)
+            status = call(*args)
             if status > 1 or len(self.messages) != seen:
-                self._check("getReal", status, seen)
+                self._check(method, status, seen)
             return buf[:]
 
         return read
@@ -222,17 +220,15 @@ class FmuInstance:
         """A function setting ``names`` from a sequence of floats: one fmi2SetReal (fmi3SetFloat64),
         buffers made once."""
         vrs = self.value_references(names)
-        n = len(vrs)
-        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
-        call, component = self._slave._functions[self._api.raw(self._api.setters["Real"])], self._slave.component
-        extra = () if self.fmi == "2" else (n,)
+        method = self._api.setters["Real"]
+        call, args, buf = self._raw_values(method, vrs)
 
         def write(values) -> None:
             buf[:] = values
             seen = len(self.messages)
-            status = call(component, refs, n, buf, *extra)
+            status = call(*args)
             if status > 1 or len(self.messages) != seen:
-                self._check("setReal", status, seen)
+                self._check(method, status, seen)
 
         return write
 
@@ -252,6 +248,14 @@ class FmuInstance:
             self.time = t + step_size
 
         return step
+
+    def _raw_values(self, method: str, vrs: list[int]):
+        """The C function behind fmpy's ``method`` and its arguments for ``vrs``, with the value buffer they
+        name: made once, so the loop's calls build nothing (FMI 3.0 passes the number of values too)."""
+        n = len(vrs)
+        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
+        args = (self._slave.component, refs, n, buf) + (() if self.fmi == "2" else (n,))
+        return self._slave._functions[self._api.raw(method)], args, buf
 
     def _check(self, what: str, status: int, seen: int) -> None:
         if status > 1 or any(s in ("error", "fatal") for s, _ in self.messages[seen:]):
