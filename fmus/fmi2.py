@@ -22,8 +22,6 @@ _CLASSES = {"Boolean": Boolean, "Integer": Integer, "Real": Real}
 class Fmi2Adapter:
     """The FMI 2.0 entry points of a :class:`~fmus.table.TableSlave`, by pythonfmu's names."""
 
-    FMI_VERSION = "2.0"
-
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(**TableSlave.DEFAULT_EXPERIMENT)

@@ -33,8 +33,6 @@ TIME = "time"
 class Fmi3Adapter:
     """The FMI 3.0 entry points of a :class:`~fmus.table.TableSlave`, by pythonfmu3's names."""
 
-    FMI_VERSION = "3.0"
-
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(**TableSlave.DEFAULT_EXPERIMENT)
@@ -118,9 +116,6 @@ class Fmi3Adapter:
         cosim = root.find("CoSimulation")
         for name, value in options.items():
             cosim.set(_SPELLING.get(name, name), str(value).lower())
-        for sv in root.find("ModelVariables"):
-            if sv.get("causality") == "independent":
-                sv.attrib.pop("start", None)
         outputs, inputs = self.describe(root, typed=lambda sv: sv)
         deps = " ".join(map(str, inputs)) if self.DIRECT_FEEDTHROUGH else ""
         structure = root.find("ModelStructure")
