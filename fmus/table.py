@@ -116,9 +116,10 @@ class TableSlave:
         # value reference -> variable row, per kind (the variables are numbered in table order)
         self._rows = dict(enumerate(self.VARIABLES))
         self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind} for kind in KINDS}
-        # what may still be set once initialised: inputs, not parameters
-        self._inputs = {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality == "input"}
-                        for kind, names in self._names.items()}
+        # what may be set: inputs and parameters until initialised, inputs only after
+        self._settable = {phase: {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality in allowed}
+                                  for kind, names in self._names.items()}
+                          for phase, allowed in (("initialising", ("input", "parameter")), ("stepping", ("input",)))}
         for vr, row in self._rows.items():
             self.v[row.name] = row.start
             self.declare(vr, row)
@@ -212,6 +213,8 @@ class TableSlave:
                 raise CallRefused(f"value reference {bad!r} is not a variable of {self.modelName}") from None
             if row.kind != kind:
                 raise CallRefused(f"value reference {bad} ('{row.name}') is {row.kind}, not {kind}") from None
+            if row.causality != "parameter":
+                raise CallRefused(f"'{row.name}' is an {row.causality}: only inputs and parameters can be set") from None
             raise CallRefused(f"parameter '{row.name}' can only be set before exitInitializationMode "
                               f"(the instance is in {self.phase})") from None
 
@@ -227,7 +230,7 @@ class TableSlave:
     def _set(self, call: str, kind: str, vrs, values) -> None:
         # values arrive from the binaries already typed (C doubles, ints, booleans)
         try:
-            table = self._inputs[kind] if self.phase in ("stepping", "terminated") else self._names[kind]
+            table = self._settable["stepping" if self.phase in ("stepping", "terminated") else "initialising"][kind]
             names = self._lookup(table, kind, vrs)
             if len(values) != len(names):
                 raise CallRefused(f"{len(names)} value references but {len(values)} values")

@@ -187,6 +187,7 @@ def test_every_bad_fmi3_call_returns_an_error_and_a_new_instance_works(fmus3, na
         "getInt64, a type it has none of": raw.refused(s.getInt64, [vr[names["integer"]]]),
         "getFloat32 (not in pythonfmu3)": raw.refused(s.getFloat32, [vr[names["real"]]]),
         "setBoolean of an unknown reference": raw.refused(s.setBoolean, [99999], [True]),
+        "setFloat64 of an output": raw.refused(s.setFloat64, [vr[names["output"]]], [1.0]),
         "time set with another variable": raw.refused(s.setFloat64, [vr["time"], vr[names["real"]]], [1.0, 2.0]),
         "exitInitializationMode before enter": raw.refused(s.exitInitializationMode),
         "enterConfigurationMode (no structural parameters)": raw.refused(s.enterConfigurationMode),

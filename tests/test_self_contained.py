@@ -165,10 +165,10 @@ class Raw:
 
 
 FAULTS = {
-    "AuvPlant": {"integer": "seed", "real": "m", "input": "tau.Z"},
-    "StaController": {"integer": "law", "real": "Kp.z", "input": "eta.z"},
-    "Trajectory": {"integer": "z.n", "real": "z.p2", "input": None},
-    "Disturbance": {"integer": "pulse1.dof", "real": "pulse1.amplitude", "input": None},
+    "AuvPlant": {"integer": "seed", "real": "m", "input": "tau.Z", "output": "eta.z"},
+    "StaController": {"integer": "law", "real": "Kp.z", "input": "eta.z", "output": "tau.Z"},
+    "Trajectory": {"integer": "z.n", "real": "z.p2", "input": None, "output": "eta_d.z"},
+    "Disturbance": {"integer": "pulse1.dof", "real": "pulse1.amplitude", "input": None, "output": "w.Z"},
 }
 
 
@@ -185,6 +185,7 @@ def test_every_bad_call_returns_an_error_and_a_new_instance_works(fmus, name):
         "setInteger of a Real": raw.refused(s.setInteger, [vr[names["real"]]], [1]),
         "getInteger of an unknown reference": raw.refused(s.getInteger, [123456]),
         "setBoolean of an unknown reference": raw.refused(s.setBoolean, [99999], [True]),
+        "setReal of an output": raw.refused(s.setReal, [vr[names["output"]]], [1.0]),
         "setupExperiment from NaN": raw.refused(s.setupExperiment, None, 0.0 * math.inf, None),
         "exitInitializationMode before enter": raw.refused(s.exitInitializationMode),
         "setFMUstate from bytes that are no state": raw.refused(
@@ -195,6 +196,7 @@ def test_every_bad_call_returns_an_error_and_a_new_instance_works(fmus, name):
     s.exitInitializationMode()
     checks.update({
         "a parameter set after initialisation": raw.refused(s.setReal, [vr[names["real"]]], [1.0]),
+        "setReal of an output after initialisation": raw.refused(s.setReal, [vr[names["output"]]], [1.0]),
         "doStep of 0 s": raw.refused(s.doStep, 0.0, 0.0),
         "doStep of -1 s": raw.refused(s.doStep, 0.0, -1.0),
         "doStep from NaN": raw.refused(s.doStep, math.nan, 0.05),
