@@ -141,29 +141,26 @@ class FmuInstance:
                 self._slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                                         modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
                 self._callbacks = self._make_callbacks()
-                self._call("instantiate", lambda: self._slave.instantiate(callbacks=self._callbacks, loggingOn=True))
+                self._fmi("instantiate", callbacks=self._callbacks, loggingOn=True)
             else:
                 self._slave = FMU3Slave(guid=self.md.instantiationToken, unzipDirectory=self._dir,
                                         modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-                self._call("instantiate", lambda: self._slave.instantiate(loggingOn=True, logMessage=self._log3))
+                self._fmi("instantiate", loggingOn=True, logMessage=self._log3)
             self._alive = True
             self.set_parameters(parameters or {})
             if self.fmi == "2":
-                self._call("setupExperiment", lambda: self._slave.setupExperiment(startTime=start_time,
-                                                                                  stopTime=stop_time))
-                self._call("enterInitializationMode", self._slave.enterInitializationMode)
+                self._fmi("setupExperiment", startTime=start_time, stopTime=stop_time)
+                self._fmi("enterInitializationMode")
             else:
-                self._call("enterInitializationMode", lambda: self._slave.enterInitializationMode(
-                    startTime=start_time, stopTime=stop_time))
-            self._call("exitInitializationMode", self._slave.exitInitializationMode)
+                self._fmi("enterInitializationMode", startTime=start_time, stopTime=stop_time)
+            self._fmi("exitInitializationMode")
         except BaseException:
             self.close()
             raise
 
     def _log3(self, env, status, category, message) -> None:
         # FMI 3.0's logger is not variadic: each instance has its own callback
-        text = message.decode("utf-8", "replace") if message else ""
-        self.messages.append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
+        self.messages.append(_entry(status, message))
 
     # -- names -----------------------------------------------------------------------------------
     def variable(self, name: str):
@@ -189,16 +186,13 @@ class FmuInstance:
             vrs.append(var.valueReference)
             vals.append(_coerce(var, value, self.name))
         for type_, (vrs, vals) in by_type.items():
-            method = self._api.setters[type_]
-            self._call(method, lambda s=getattr(self._slave, method), r=vrs, v=vals: s(r, v))
+            self._fmi(self._api.setters[type_], vrs, vals)
 
     def set_real(self, vrs: list[int], values) -> None:
-        method = self._api.setters["Real"]
-        self._call(method, lambda: getattr(self._slave, method)(vrs, list(values)))
+        self._fmi(self._api.setters["Real"], vrs, list(values))
 
     def get_real(self, vrs: list[int]) -> np.ndarray:
-        method = self._api.getter
-        return np.array(self._call(method, lambda: getattr(self._slave, method)(vrs)))
+        return np.array(self._fmi(self._api.getter, vrs))
 
     def reader(self, names):
         """A function returning the current values of ``names``: one fmi2GetReal (fmi3GetFloat64) into
@@ -209,9 +203,7 @@ class FmuInstance:
 
         def read() -> list[float]:
             seen = len(self.messages)
-            status = call(*args)
-            if status > 1 or len(self.messages) != seen:
-                self._check(method, status, seen)
+            self._check(method, call(*args), seen)
             return buf[:]
 
         return read
@@ -226,9 +218,7 @@ class FmuInstance:
         def write(values) -> None:
             buf[:] = values
             seen = len(self.messages)
-            status = call(*args)
-            if status > 1 or len(self.messages) != seen:
-                self._check(method, status, seen)
+            self._check(method, call(*args), seen)
 
         return write
 
@@ -242,9 +232,7 @@ class FmuInstance:
         def step(t: float) -> None:
             self.time = t
             seen = len(self.messages)
-            status = call(component, t, step_size, 1, *extra)
-            if status > 1 or len(self.messages) != seen:
-                self._check("doStep", status, seen)
+            self._check("doStep", call(component, t, step_size, 1, *extra), seen)
             self.time = t + step_size
 
         return step
@@ -258,9 +246,9 @@ class FmuInstance:
         return self._slave._functions[self._api.raw(method)], args, buf
 
     def _check(self, what: str, status: int, seen: int) -> None:
-        if status > 1 or any(s in ("error", "fatal") for s, _ in self.messages[seen:]):
-            raise FmuError(self._describe(what, seen, f"{self._api.prefix}{what[0].upper()}{what[1:]} returned "
-                                                      f"{STATUS[status] if 0 <= status < len(STATUS) else status}"))
+        """Raise if a raw call (fmpy's method ``what``) returned worse than a warning or logged an error."""
+        if status > 1 or _errors_logged(self.messages[seen:]):
+            raise FmuError(self._describe(what, seen, f"{self._api.raw(what)} returned {_status(status)}"))
 
     def set(self, names, values) -> None:
         self.set_real(self.value_references(names), [float(x) for x in values])
@@ -271,27 +259,22 @@ class FmuInstance:
     def do_step(self, step_size: float, time: float | None = None) -> None:
         """Step from ``time`` (default: where the last step ended). Masters pass t_k = t0 + k h
         so that no rounding accumulates over thousands of steps."""
-        t = self.time if time is None else time
-        self._call("doStep", lambda: self._slave.doStep(currentCommunicationPoint=t,
-                                                         communicationStepSize=step_size))
-        self.time = t + step_size
+        self.time = self.time if time is None else time
+        self._fmi("doStep", self.time, step_size)
+        self.time += step_size
 
     # -- FMU state (rollback, warm starts) --------------------------------------------------------
     def get_state(self):
-        method = f"get{self._api.state}"
-        return self._call(method, getattr(self._slave, method))
+        return self._fmi(f"get{self._api.state}")
 
     def set_state(self, state) -> None:
-        method = f"set{self._api.state}"
-        self._call(method, lambda: getattr(self._slave, method)(state))
+        self._fmi(f"set{self._api.state}", state)
 
     def serialize_state(self, state) -> bytes:
-        method = f"serialize{self._api.state}"
-        return bytes(self._call(method, lambda: getattr(self._slave, method)(state)))
+        return bytes(self._fmi(f"serialize{self._api.state}", state))
 
     def deserialize_state(self, data: bytes):
-        method = self._api.deserialize
-        return self._call(method, lambda: getattr(self._slave, method)(data))
+        return self._fmi(self._api.deserialize, data)
 
     # -- life cycle ------------------------------------------------------------------------------
     def close(self) -> None:
@@ -311,19 +294,20 @@ class FmuInstance:
         self.close()
 
     # -- internals -------------------------------------------------------------------------------
-    def _call(self, what: str, fn):
-        """Run one FMI call; a non-OK status or an error the FMU logged during it raises FmuError."""
+    def _fmi(self, method: str, *args, **kwargs):
+        """fmpy's ``method`` called with ``args``; a non-OK status or an error the FMU logged during the call
+        raises FmuError."""
         seen = len(self.messages)
         try:
-            result = fn()
+            result = getattr(self._slave, method)(*args, **kwargs)
         except FMICallException as err:
-            raise FmuError(self._describe(what, seen, str(err))) from None
+            raise FmuError(self._describe(method, seen, str(err))) from None
         except Exception as err:
-            if what != "instantiate":
+            if method != "instantiate":
                 raise
-            raise FmuError(self._describe(what, seen, str(err))) from None
-        if any(status in ("error", "fatal") for status, _ in self.messages[seen:]):
-            raise FmuError(self._describe(what, seen, "error logged"))
+            raise FmuError(self._describe(method, seen, str(err))) from None
+        if _errors_logged(self.messages[seen:]):
+            raise FmuError(self._describe(method, seen, "error logged"))
         return result
 
     def _describe(self, what: str, seen: int, err: str) -> str:
@@ -343,9 +327,21 @@ _CALLBACKS: list = []
 
 
 def _route(env, instance, status, category, message):
-    name = instance.decode("utf-8", "replace") if instance else ""
-    text = message.decode("utf-8", "replace") if message else ""
-    _ROUTES.setdefault(name, []).append((STATUS[status] if 0 <= status < len(STATUS) else str(status), text))
+    name = instance.decode(errors="replace") if instance else ""
+    _ROUTES.setdefault(name, []).append(_entry(status, message))
+
+
+def _status(code: int) -> str:
+    return STATUS[code] if 0 <= code < len(STATUS) else str(code)
+
+
+def _entry(status: int, message: bytes | None) -> tuple[str, str]:
+    """A logged message as kept: its status's name and its text (UTF-8, undecodable bytes replaced)."""
+    return _status(status), message.decode(errors="replace") if message else ""
+
+
+def _errors_logged(messages) -> bool:
+    return any(status in ("error", "fatal") for status, _ in messages)
 
 
 def _shared_callbacks():

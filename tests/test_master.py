@@ -279,8 +279,10 @@ def test_logged_messages_are_routed_by_instance_and_kept_whatever_their_bytes_or
     _route(None, b"routed \xff", 0, b"logAll", b"caf\xc3\xa9 \xff")
     _route(None, None, 7, b"logAll", None)
     _route(None, b"routed \xff", 3, b"logAll", b"second")
+    _route(None, None, 6, b"logAll", b"")
+    _route(None, None, -1, b"logAll", b"")
     assert _ROUTES.pop("routed \ufffd") == [("ok", "caf\u00e9 \ufffd"), ("error", "second")]
-    assert _ROUTES.pop("") == [("7", "")]
+    assert _ROUTES.pop("") == [("7", ""), ("6", ""), ("-1", "")]
 
 
 @pytest.mark.parametrize("logged, shown", [
@@ -412,15 +414,64 @@ def test_timing_every_call_reports_each_kind_per_component_inside_the_loop(fmu_d
     assert all(v > 0.0 for v in per_call.values()) and sum(per_call.values()) < timings["loop"]
 
 
-def test_fmu_bytes_become_one_folder_per_content(fmus):
+def test_fmu_bytes_become_one_folder_per_content(fmus, tmp_path, monkeypatch):
     from cosim.fmu import materialize
 
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))  # a machine where no worker has written yet
     blobs = {p.name: p.read_bytes() for p in fmus.values()}
     folder = materialize(blobs)
+    assert folder.parent == tmp_path / "auv-cosim-fmus"
     assert materialize(dict(reversed(list(blobs.items())))) == folder  # the same content, the same folder
     assert {p.name: p.read_bytes() for p in folder.glob("*.fmu")} == blobs
     other = materialize({"AuvPlant.fmu": blobs["AuvPlant.fmu"]})
     assert other != folder and [p.name for p in other.iterdir()] == ["AuvPlant.fmu"]
+
+
+VERSIONS = pytest.mark.parametrize("build, api", [
+    ("fmus", {"get": "getReal", "raw": "fmi2GetReal", "set": "setReal", "state": "FMUstate"}),
+    ("fmus3", {"get": "getFloat64", "raw": "fmi3GetFloat64", "set": "setFloat64", "state": "FMUState"}),
+])
+
+
+@VERSIONS
+def test_a_raw_call_fails_on_a_status_worse_than_a_warning_or_on_an_error_logged_during_it(build, api, request):
+    from cosim.fmu import FmuError, FmuInstance
+
+    with FmuInstance(request.getfixturevalue(build)["Trajectory"], "judged") as f:
+        method = f._api.getter
+        f.messages.append(("error", "logged before the call"))  # not this call's
+        seen = len(f.messages)
+        f.messages += [("ok", "fine"), ("warning", "noted")]
+        for status in (0, 1):  # ok and warning pass
+            f._check(method, status, seen)
+        for status, name in ((2, "discard"), (3, "error"), (4, "fatal"), (9, "9")):
+            with pytest.raises(FmuError) as failed:
+                f._check(method, status, len(f.messages))  # nothing logged: the status is the reason
+            assert str(failed.value) == f"judged (Trajectory.fmu): {api['get']} failed at t = 0.0000 s: " \
+                                        f"{api['raw']} returned {name}"
+        for level in ("error", "fatal"):  # returned ok, but logged as failing
+            f.messages.append((level, f"{level} during the call"))
+            with pytest.raises(FmuError, match=f": {level} during the call$"):
+                f._check(method, 0, len(f.messages) - 1)
+
+
+@VERSIONS
+def test_every_call_of_the_driver_is_named_when_it_fails(build, api, request):
+    from cosim.fmu import FmuError, FmuInstance
+
+    with FmuInstance(request.getfixturevalue(build)["AuvPlant"], "named", {"noise": False}) as f:
+        where = r"named \(AuvPlant.fmu\): "
+        with pytest.raises(FmuError, match=where + api["set"] + " failed at t = 0.0000 s: .*'eta.z' is an output"):
+            f.set(["eta.z"], [1.0])
+        with pytest.raises(FmuError, match=where + api["get"] + " failed .*99999"):
+            f.get_real([99999])
+        with pytest.raises(FmuError, match=where + f"set{api['state']} failed .*UnpicklingError"):
+            f.set_state(f.deserialize_state(b"not a state"))
+        f.do_step(0.05, time=2.0)
+        assert f.time == 2.05  # a step from the time given, not from where the instance was
+        f.set(["tau.Z"], [math.nan])
+        with pytest.raises(FmuError, match=where + "doStep failed at t = 2.0500 s: .*tau.Z = nan"):
+            f.do_step(0.05)
 
 
 def test_the_loops_raw_calls_raise_with_the_fmus_reason(fmus):
