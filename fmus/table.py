@@ -214,7 +214,8 @@ class TableSlave:
             if row.kind != kind:
                 raise CallRefused(f"value reference {bad} ('{row.name}') is {row.kind}, not {kind}") from None
             if row.causality != "parameter":
-                raise CallRefused(f"'{row.name}' is an {row.causality}: only inputs and parameters can be set") from None
+                raise CallRefused(f"'{row.name}' is an {row.causality}: only inputs and parameters can be "
+                                  "set") from None
             raise CallRefused(f"parameter '{row.name}' can only be set before exitInitializationMode "
                               f"(the instance is in {self.phase})") from None
 

@@ -16,8 +16,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cosim.cli import main
-from cosim.scenario import build_system, load_scenario, write_system
-from cosim.ssp import SspError, read_ssd
 
 from .hosts import ROOT, namespaces_available
 from .test_campaign import SMALL
@@ -225,24 +223,6 @@ def test_an_fmu_that_is_not_a_zip_is_named(fmu_dir, tmp_path):
     res = cli("run", "--stop", "1", "--out", tmp_path / "out", "--fmus", broken)
     print(res.stderr.strip())
     assert res.returncode == 2 and "AuvPlant.fmu is not an FMU (not a zip archive)" in res.stderr
-
-
-def _ssd(fmu_dir, tmp_path) -> str:
-    return write_system(build_system(load_scenario("s1_nominal"), "RPD", fmu_dir), tmp_path / "s.ssd").read_text()
-
-
-def test_duplicate_component_names_in_an_ssd_are_named(fmu_dir, tmp_path):
-    text = _ssd(fmu_dir, tmp_path).replace('name="trajectory"', 'name="disturbance"', 1)
-    (tmp_path / "dup.ssd").write_text(text)
-    with pytest.raises(SspError, match="two components are named 'disturbance'"):
-        read_ssd(tmp_path / "dup.ssd")
-
-
-def test_an_input_fed_by_two_connections_is_named(fmu_dir, tmp_path):
-    text = _ssd(fmu_dir, tmp_path).replace('endConnector="eta.x"', 'endConnector="eta.y"', 1)
-    (tmp_path / "twice.ssd").write_text(text)
-    with pytest.raises(SspError, match="input controller.eta.y is fed by two connections"):
-        read_ssd(tmp_path / "twice.ssd")
 
 
 # -- outputs that cannot be written: exit 1, the path named -----------------------------------------

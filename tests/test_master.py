@@ -487,6 +487,87 @@ def test_the_loops_raw_calls_raise_with_the_fmus_reason(fmus):
         assert read() == [0.0]  # reading is still allowed, and gives the last good state
 
 
+SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+SSC = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
+
+
+def _first(root, tag: str):
+    return next(root.iter(SSD + tag))
+
+
+def _drop(root, tag: str) -> None:
+    for parent in list(root.iter()):
+        for child in parent.findall(SSD + tag):
+            parent.remove(child)
+
+
+def _strip(element, *names) -> dict:
+    for name in names:
+        element.attrib.pop(name)
+    return dict(element.attrib)
+
+
+# edits of a written system's XML tree, and what the reader says of each (None: what it returns instead)
+SSD_EDITS = {
+    "foreign_root": (lambda r: setattr(r, "tag", "SystemStructureDescription"),
+                     "the root element is SystemStructureDescription, not ssd:SystemStructureDescription (SSP 1.0)"),
+    "no_system": (lambda r: _drop(r, "System"), "no ssd:System element"),
+    "no_source": (lambda r: _strip(_first(r, "Component"), "source"),
+                  "an ssd:Component lacks its name or source attribute"),
+    "no_name": (lambda r: _strip(_first(r, "Component"), "name"),
+                "an ssd:Component lacks its name or source attribute"),
+    "same_name": (lambda r: _first(r, "Component").set("name", "plant"),
+                  "two components are named 'plant'; every ssd:Component needs its own name"),
+    "no_components": (lambda r: _drop(r, "Component"), "the system has no components"),
+    "half_connection": (lambda r: _strip(_first(r, "Connection"), "endConnector"),
+                        lambda attrib: "an ssd:Connection lacks one of startElement, startConnector, endElement, "
+                                       f"endConnector: {attrib}"),
+    "map_transformation": (lambda r: ET.SubElement(_first(r, "Connection"), SSC + "MapTransformation"),
+                           "ssc:MapTransformation on ['plant', 'y.x', 'controller', 'eta.x'] is not supported"),
+}
+
+
+@pytest.mark.parametrize("edit", SSD_EDITS)
+def test_each_fault_of_an_ssd_is_named_with_its_file(fmu_dir, tmp_path, edit):
+    change, message = SSD_EDITS[edit]
+    root = ET.parse(write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd")).getroot()
+    made = change(root)
+    (tmp_path / "bad.ssd").write_bytes(ET.tostring(root))
+    with pytest.raises(SspError) as err:
+        read_ssd(tmp_path / "bad.ssd")
+    assert str(err.value) == f"{tmp_path / 'bad.ssd'}: " + (message(made) if callable(message) else message)
+
+
+def test_an_ssp_that_is_not_a_zip_or_has_no_system_structure_is_named(tmp_path):
+    (tmp_path / "text.ssp").write_text("not an archive")
+    with pytest.raises(SspError) as err:
+        read_ssd(tmp_path / "text.ssp")
+    assert str(err.value) == f"{tmp_path / 'text.ssp'}: not a zip archive, so not an .ssp file"
+    with zipfile.ZipFile(tmp_path / "empty.ssp", "w") as z:
+        z.writestr("resources/SystemStructure.ssd", "<not at the root/>")
+    with pytest.raises(SspError) as err:
+        read_ssd(tmp_path / "empty.ssp")
+    assert str(err.value) == f"{tmp_path / 'empty.ssp'}: the archive has no SystemStructure.ssd at its root"
+
+
+def test_an_ssds_name_and_experiment_fall_back_in_order(fmu_dir, tmp_path):
+    root = ET.parse(write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd")).getroot()
+    system, experiment = _first(root, "System"), _first(root, "DefaultExperiment")
+    system.set("name", "inner")
+    root.set("name", "outer")
+    experiment.set("startTime", "2.5")
+    next(el for el in root.iter() if el.tag.endswith("FixedStepAlgorithm")).set("baseStepSize", "0.1")
+    seen = []
+    for edit in (lambda: None, lambda: _strip(system, "name"), lambda: _strip(root, "name"),
+                 lambda: _strip(experiment, "startTime", "stopTime"), lambda: _drop(experiment, "Annotations")):
+        edit()
+        (tmp_path / "named.ssd").write_bytes(ET.tostring(root))
+        s = read_ssd(tmp_path / "named.ssd")
+        seen.append((s.name, s.start_time, s.stop_time, s.step_size))
+    assert seen == [("inner", 2.5, 1.0, 0.1), ("outer", 2.5, 1.0, 0.1), ("named", 2.5, 1.0, 0.1),
+                    ("named", 0.0, 70.0, 0.1), ("named", 0.0, 70.0, 0.05)]
+
+
 def test_the_ssd_reader_names_what_is_wrong_and_reads_a_half_given_transformation(fmu_dir, tmp_path):
     text = write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd").read_text()
     cases = {
