@@ -111,10 +111,9 @@ def write_ssd(system: System, path: str | Path, variable_types: dict | None = No
         connectors = ET.SubElement(el, _q("ssd", "Connectors"))
         for name in connected[comp.name] + [p for p in comp.parameters if p not in connected[comp.name]]:
             causality, kind, unit = variable_types.get((comp.name, name), (None, None, None))
-            if name in comp.parameters:
-                causality = "parameter"
-                kind = kind or _typed_value(comp.parameters[name])[0]
-            if causality is None or kind is None:
+            if name in comp.parameters:  # typed by its value where the FMU is not known
+                causality, kind = "parameter", kind or _typed_value(comp.parameters[name])[0]
+            elif kind is None:  # not a variable of the FMU, or an SSD's connector that gives no type
                 raise SspError(f"no type known for {comp.name}.{name}; is it a variable of {comp.source}?")
             con_el = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": name, "kind": causality})
             ET.SubElement(con_el, _q("ssc", kind), {"unit": unit} if unit and kind == "Real" else {})
@@ -139,8 +138,7 @@ def write_ssd(system: System, path: str | Path, variable_types: dict | None = No
         if (con.factor, con.offset) != (1.0, 0.0):
             ET.SubElement(c, _q("ssc", "LinearTransformation"),
                           {"factor": repr(con.factor), "offset": repr(con.offset)})
-    units = sorted({info[2] for info in variable_types.values() if info[2]} &
-                   {el.get("unit") for el in root.iter(_q("ssc", "Real")) if el.get("unit")})
+    units = sorted({el.get("unit") for el in root.iter() if el.get("unit")})  # the connectors' units so far
     if units:  # SSP: a connector's unit must be defined in the file
         units_el = ET.SubElement(root, _q("ssd", "Units"))
         for u in units:
@@ -180,8 +178,8 @@ def _types_from_ssd(ssd) -> dict:
     """(component, connector) -> (kind, type, unit) as declared in an SSD's connectors."""
     root = ET.parse(ssd).getroot()
     types = {}
-    for comp in root.iter(_q("ssd", "Component")):
-        for con in comp.iter(_q("ssd", "Connector")):
+    for comp in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
+        for con in comp.iterfind("ssd:Connectors/ssd:Connector", NS):
             typed = next(iter(con), None)
             kind = typed.tag.split("}")[1] if typed is not None else None
             unit = typed.get("unit") if typed is not None else None

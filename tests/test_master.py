@@ -394,9 +394,11 @@ def _three_events_log():
 def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does(fmu_dir, tmp_path):
     from cosim.ssp import pack_ssp
 
-    ssd = write_system(system_for(fmu_dir, stop=1.0), tmp_path / "s.ssd")
+    ssd = write_system(system_for(fmu_dir, stop=1.0, step=0.1), tmp_path / "s.ssd")
     archive = pack_ssp(ssd, tmp_path / "s.ssp")
     system = read_ssd(archive)
+    assert (system.start_time, system.stop_time, system.step_size) == (0.0, 1.0, 0.1)
+    assert {i.compress_type for i in zipfile.ZipFile(archive).infolist()} == {zipfile.ZIP_DEFLATED}
     assert sorted(Path(c.source).name for c in system.components) == sorted(p.name for p in fmu_dir.glob("*.fmu"))
     assert all(c.source.startswith("resources/") for c in system.components)
     assert system.connections == read_ssd(ssd).connections
@@ -605,6 +607,50 @@ def test_an_integer_given_for_a_real_parameter_is_written_as_a_real(fmu_dir, tmp
               for p in root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")}
     assert values == {"m": ("Real", "28.0"), "seed": ("Integer", "4"), "noise": ("Boolean", "false")}
     assert read_ssd(tmp_path / "s.ssd").component("plant").parameters == {"m": 28.0, "seed": 4, "noise": False}
+
+
+def test_the_ssd_writer_declares_each_connector_parameter_and_unit_it_uses(tmp_path):
+    """A System built by hand, with types given for some variables only: what the file says of each."""
+    from cosim.ssp import Component, System, write_ssd
+
+    types = {("a", "y"): ("output", "Real", "deg"), ("b", "u"): ("input", "Real", "N"),
+             ("b", "gain"): ("parameter", "Real", "N"), ("b", "spare"): ("output", "Real", "kg")}
+    system = System("by_hand", [Component("a", "a.fmu", {}),
+                                Component("b", "b.fmu", {"gain": 2, "n": 3, "on": True, "label": "x"})],
+                    [Connection("a", "y", "b", "u")], 1.0, 3.0, 0.25)
+    text = write_ssd(system, tmp_path / "s.ssd", types).read_text()
+    assert text.startswith("<?xml version='1.0' encoding='utf-8'?>\n<ssd:SystemStructureDescription")
+    root = ET.fromstring(text)
+    assert (root.get("version"), root.get("name"), root.get("generationTool")) == ("1.0", "by_hand", "auv-cosim")
+    comps = {c.get("name"): c for c in root.iter(SSD + "Component")}
+    assert {c.get("type") for c in comps.values()} == {"application/x-fmu-sharedlibrary"}
+    declared = {n: [(k.get("name"), k.get("kind"), k[0].tag.split("}")[1], k[0].get("unit"))
+                    for k in c.iter(SSD + "Connector")] for n, c in comps.items()}
+    assert declared == {"a": [("y", "output", "Real", "deg")],
+                        "b": [("u", "input", "Real", "N"), ("gain", "parameter", "Real", "N"),
+                              ("n", "parameter", "Integer", None), ("on", "parameter", "Boolean", None),
+                              ("label", "parameter", "String", None)]}
+    pset = next(root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}ParameterSet"))
+    assert pset.get("version") == "1.0"
+    values = [(p.get("name"), p[0].tag.split("}")[1], p[0].get("value"))
+              for p in pset.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")]
+    assert values == [("gain", "Real", "2.0"), ("n", "Integer", "3"), ("on", "Boolean", "true"),
+                      ("label", "String", "x")]
+    units = {u.get("name"): dict(u[0].attrib) for u in root.iter(SSC + "Unit")}
+    # only the units the connectors use (kg is declared for a variable no connector names)
+    assert units == {"N": {"kg": "1", "m": "1", "s": "-2"}, "deg": {"rad": "1", "factor": repr(math.pi / 180)}}
+    again = read_ssd(tmp_path / "s.ssd")
+    assert (again.start_time, again.stop_time, again.step_size) == (1.0, 3.0, 0.25)
+    assert again.component("b").parameters == {"gain": 2.0, "n": 3, "on": True, "label": "x"}
+    with pytest.raises(SspError) as err:
+        again.component("c")
+    assert str(err.value) == "system 'by_hand' has no component 'c'"
+    stray = System("stray", system.components, [Connection("a", "y", "c", "u")])
+    with pytest.raises(SspError) as err:
+        write_ssd(stray, tmp_path / "stray.ssd", types)
+    assert str(err.value) == f"connection {stray.connections[0]} names a component 'c' that the system does not have"
+    with pytest.raises(SspError, match=r"^no type known for a.y; is it a variable of a.fmu\?$"):
+        write_ssd(system, tmp_path / "untyped.ssd", {**types, ("a", "y"): ("output", None, None)})
 
 
 def test_bad_parameter_bindings_are_named(fmu_dir, tmp_path):
