@@ -14,7 +14,6 @@ At each communication point t_k the master reads every component's outputs (and 
 from __future__ import annotations
 
 import math
-import operator
 import signal
 import threading
 import time
@@ -165,13 +164,8 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
                                          con.factor, con.offset))
     gather, write = {}, {}
     for n, src in sources.items():
-        if not src:
-            continue
-        write[n] = instances[n].writer([s[0] for s in src])
-        if all((f, o) == (1.0, 0.0) for _, _, f, o in src):
-            pick = operator.itemgetter(*[i for _, i, _, _ in src])
-            gather[n] = pick if len(src) > 1 else (lambda row, _pick=pick: (_pick(row),))
-        else:
+        if src:  # a plain connection is factor 1 and offset 0: x * 1.0 + 0.0 is x
+            write[n] = instances[n].writer([s[0] for s in src])
             gather[n] = lambda row, _src=src: [row[i] * f + o for _, i, f, o in _src]
     read = {n: instances[n].reader(out_names[n]) for n in order}
     step = {n: instances[n].stepper(h) for n in order}
@@ -192,10 +186,8 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
     rows, error = [], None
     try:
         row = read_row()
-        for k in range(steps + 1):
-            rows.append(row)
-            if k == steps:
-                break
+        rows.append(row)
+        for k in range(steps):
             t = times[k]
             if algorithm == "jacobi":
                 for n in receivers:
@@ -210,13 +202,14 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
                         write[n](gather[n](row))
                     step[n](t)
                     row[span[n]] = read[n]()
+            rows.append(row)
             if progress is not None:
                 progress(times[k + 1], times[-1])
             if interrupted[0]:
                 raise KeyboardInterrupt
     except FmuError as err:
         error = str(err)
-    table = np.array(rows) if rows else np.empty((0, len(columns)))
+    table = np.array(rows).reshape(len(rows), len(columns))  # no rows: a failure at the first read
     data = np.empty(len(rows), dtype=[("time", "f8")] + [(c, "f8") for c in columns])
     data["time"] = times[: len(rows)]
     for i, c in enumerate(columns):

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -56,6 +57,31 @@ def test_jacobi_and_gauss_seidel_differ_by_the_one_step_delay_and_converge(fmu_d
               f"(bound h * max|w| = {h * w_max * 1000:.3f} mm)")
         assert diffs[h] < h * w_max
     assert diffs[0.01] < diffs[0.05] / 3
+
+
+def test_under_jacobi_the_order_of_the_components_changes_nothing_and_the_result_says_what_ran(fmu_dir):
+    system = system_for(fmu_dir, stop=1.0, step=0.1)
+    seen = []
+    result = run_system(system, progress=lambda t, end: seen.append((t, end)))
+    assert seen == [(0.1 * k, 1.0) for k in range(1, 11)] and len(result.data) == 11
+    assert (result.system_name, result.algorithm, result.step_size, result.complete) == (system.name, "jacobi",
+                                                                                          0.1, True)
+    assert result.columns == list(result.data.dtype.names[1:])
+    system.components.reverse()  # the sources (trajectory, disturbance) first
+    again = run_system(system)
+    assert result.columns != again.columns and sorted(result.columns) == sorted(again.columns)
+    for column in result.data.dtype.names:
+        np.testing.assert_array_equal(again.data[column], result.data[column], err_msg=column)
+
+
+def test_timing_a_call_adds_up_every_call():
+    from cosim.master import _timed
+
+    timings = {}
+    nap = _timed(lambda s: time.sleep(s), "nap", timings)
+    for _ in range(3):
+        nap(0.01)
+    assert 0.03 <= timings["nap"] < 1.0
 
 
 @pytest.mark.parametrize("algorithm, lag", [("jacobi", 0), ("gauss-seidel", 1)])
