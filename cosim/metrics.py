@@ -10,6 +10,7 @@ Integrals are trapezoidal over the communication points.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
@@ -49,17 +50,14 @@ def chatter(data: np.ndarray, dof: str) -> float:
     return float(np.sqrt(np.mean(np.diff(data[f"plant.tau_applied.{FORCES[DOFS.index(dof)]}"]) ** 2)))
 
 
-def _observer(key: str):
-    def metric(data: np.ndarray, dof: str) -> float:
-        return observer_metrics(data, dof)[key]
-
-    metric.__doc__ = f"The observer's {key} (cosim.observer.observer_metrics)."
-    return metric
+def _observer(data: np.ndarray, dof: str, key: str) -> float:
+    """The observer's ``key`` metric (cosim.observer.observer_metrics)."""
+    return observer_metrics(data, dof)[key]
 
 
 # campaign and tuning metric names: <kind>.<dof>
-METRICS = {"rmse": rmse, "int": integral_abs_input, "chatter": chatter, "d_converge": _observer("converge"),
-           "d_rms": _observer("rms"), "d_max": _observer("max"), "d_outside": _observer("outside")}
+METRICS = {"rmse": rmse, "int": integral_abs_input, "chatter": chatter,
+           **{f"d_{key}": partial(_observer, key=key) for key in ("converge", "rms", "max", "outside")}}
 METRIC_KINDS = tuple(METRICS)
 UNITS = {"rmse": ("m", "deg"), "int": ("N s", "N m s"), "chatter": ("N", "N m"), "d_converge": ("s", "s"),
          "d_rms": ("m/s2", "rad/s2"), "d_max": ("m/s2", "rad/s2"), "d_outside": ("1", "1")}
@@ -67,13 +65,13 @@ UNITS = {"rmse": ("m", "deg"), "int": ("N s", "N m s"), "chatter": ("N", "N m"),
 
 def unit(name: str) -> str:
     """The unit of a metric named ``<kind>.<dof>``."""
-    kind, _, dof = name.partition(".")
+    kind, dof = name.split(".")
     return UNITS[kind][dof in ANGLES]
 
 
 def compute_metric(data: np.ndarray, name: str) -> float:
     """A metric by its campaign name, ``<kind>.<dof>`` (``rmse.z``, ``int.psi``, ``d_rms.z``)."""
-    kind, _, dof = name.partition(".")
+    kind, dof = name.split(".")
     return METRICS[kind](data, dof)
 
 

@@ -145,7 +145,7 @@ def convergence_times(data: np.ndarray, dof: str) -> list[float]:
     count = np.concatenate([[0], np.cumsum(valid)])
     k = np.arange(1, len(error) + 1)
     lo = np.maximum(k - n, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore"):  # 0 / 0 where the window holds no valid sample
         averaged = (total[k] - total[lo]) / (count[k] - count[lo])
     inside = valid & (np.abs(averaged) <= BAND[dof])
     hold = int(round(HOLD / h))
@@ -170,7 +170,7 @@ def observer_metrics(data: np.ndarray, dof: str) -> dict:
     error = data[f"observer.error.{dof}"]
     sliding = data[f"observer.sliding.{dof}"]
     first, later = times[0], times[1:]
-    after = error[(t >= t[1] + first) & np.isfinite(error)] if math.isfinite(first) else np.array([])
+    after = error[(t >= t[1] + first) & np.isfinite(error)]  # nothing if it never converged (first is NaN)
     return {
         "converge": first,
         "converge_events": max(later, default=0.0) if all(map(math.isfinite, later)) else math.nan,

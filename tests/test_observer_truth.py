@@ -162,6 +162,21 @@ def test_events_are_the_start_each_push_and_each_change_of_rope_tension():
     assert events(_three_events()) == [1, 80, 192]
 
 
+def test_a_push_in_any_force_is_an_event_from_the_second_row_on():
+    data = np.zeros(12, dtype=[(c, "f8") for c in ("time", "disturbance.w.X", "disturbance.w.Z")])
+    data["disturbance.w.X"][[1, 2, 6]] = [1.0, 1.0, -2.0]  # a push at the start, and one later
+    data["disturbance.w.Z"][[4, 9]] = 5.0
+    assert events(data) == [1, 4, 6, 9]
+    data["disturbance.w.X"][1] = 0.0  # now the first push begins at row 2
+    assert events(data) == [1, 2, 4, 6, 9]
+
+
+def test_the_first_sample_counts_in_the_first_windows():
+    """An error of 1 in row 0 only: the 8-sample mean is out of the band until row 8 leaves it behind."""
+    single = _log(np.r_[1.0, np.zeros(99)], np.ones(100))
+    assert convergence_times(single, "z") == [7 * H]
+
+
 def test_convergence_metrics_of_a_log_made_by_hand():
     """Converged once the 8-sample mean of the error stays within 0.05 for 16 samples: at row 39 (the
     first window without the 1.0), 119 (without the 0.5: 0.5/8 + 7 x 0.01/8 = 0.071 is still out) and
@@ -186,6 +201,11 @@ def test_convergence_metrics_when_the_observer_never_converges_or_meets_no_event
     lost["observer.error.z"][80:] = 0.5  # the push is never recovered from
     assert observer_metrics(lost, "z")["converge"] == 38 * H
     assert math.isnan(observer_metrics(lost, "z")["converge_events"])
+    late = _three_events()
+    late["observer.error.z"][192:] = 0.5  # the push is recovered from, the lift-off never
+    times = convergence_times(late, "z")
+    assert times[1] == 39 * H and math.isnan(times[2])
+    assert math.isnan(observer_metrics(late, "z")["converge_events"])
 
 
 def test_the_truth_equals_its_definition_in_numpy_on_a_tumbling_state():
