@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -24,17 +25,15 @@ def write_atomically(path: str | Path, text: str) -> Path:
         staged.write_text(text)
         staged.replace(path)
     except OSError as err:
-        try:
-            staged.unlink(missing_ok=True)
-        except OSError:
-            pass
+        with suppress(OSError):  # it may never have been made
+            staged.unlink()
         raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
     return path
 
 
 def write_csv(data: np.ndarray, path: str | Path) -> Path:
     """Named columns, 17 significant digits: reading back gives the same doubles, bit for bit."""
-    table = np.column_stack([data[n] for n in data.dtype.names]) if len(data) else np.empty((0, len(data.dtype)))
+    table = np.column_stack([data[n] for n in data.dtype.names])
     buffer = io.StringIO()
     np.savetxt(buffer, table, fmt="%.17g", delimiter=",", header=",".join(data.dtype.names), comments="")
     return write_atomically(path, buffer.getvalue())

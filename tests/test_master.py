@@ -373,6 +373,20 @@ def test_result_files_have_their_names_and_exact_text(tmp_path):
     write_csv(table[:0], tmp_path / "empty.csv")
     assert (tmp_path / "empty.csv").read_text() == "time,x\n"
     assert len(read_csv(tmp_path / "empty.csv")) == 0
+    write_csv(table[1:], tmp_path / "one.csv")  # one row is still a table
+    assert read_csv(tmp_path / "one.csv").tolist() == [(0.0, 1e-20)]
+
+
+def test_a_result_that_cannot_be_written_is_named_and_leaves_no_staged_file(tmp_path):
+    from cosim.results import OutputError, write_atomically
+
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "file").write_text("x")
+    for target, reason in ((tmp_path / "taken", "Is a directory"), (tmp_path / "file" / "a.csv", "File exists")):
+        with pytest.raises(OutputError) as err:
+            write_atomically(target, "text")
+        assert str(err.value) == f"cannot write {target}: {reason}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "taken"]
 
 
 def test_the_observer_columns_are_added_only_for_our_controller_and_from_two_rows(fmu_dir):
