@@ -215,7 +215,7 @@ def _variables(fmu: str) -> dict:
 
 def parameter_starts(fmu: str | Path) -> dict:
     """The start values of an FMU's parameters, as Python floats, ints and booleans."""
-    cast = {"Real": float, "Integer": int, "Boolean": lambda x: x in (True, "true")}
+    cast = {"Real": float, "Integer": int, "Boolean": lambda x: x == "true"}  # fmpy gives starts as text
     return {v.name: cast.get(kind(v), str)(v.start) for v in _model_description(str(fmu)).modelVariables
             if v.causality == "parameter"}
 
@@ -267,7 +267,7 @@ def write_system(system: System, path: str | Path) -> Path:
     fmus = {c.name: system.fmu_path(c) for c in system.components}
     rebased = System(system.name, [Component(c.name, relative_source(fmus[c.name], path.parent), c.parameters)
                                    for c in system.components],
-                     system.connections, system.start_time, system.stop_time, system.step_size, base=path.parent)
+                     system.connections, system.start_time, system.stop_time, system.step_size)
     try:
         return write_ssd(rebased, path, variable_types(fmus))
     except SspError as err:

@@ -717,9 +717,11 @@ def test_bad_parameter_bindings_are_named(fmu_dir, tmp_path):
     assert read_ssd(tmp_path / "text.ssd").component("controller").parameters["Ts"] == "0.05"
 
 
-def test_parameter_starts_come_back_in_their_python_types(fmus):
+@pytest.mark.parametrize("build", ["fmus", "fmus3"])
+def test_parameter_starts_come_back_in_their_python_types(build, request):
     from cosim.scenario import parameter_starts
 
+    fmus = request.getfixturevalue(build)
     plant, controller = parameter_starts(fmus["AuvPlant"]), parameter_starts(fmus["StaController"])
     assert (plant["seed"], plant["sensors"], plant["noise"], plant["m"]) == (0, 0, True, 28.0)
     assert [type(plant[n]) for n in ("seed", "noise", "m")] == [int, bool, float]
