@@ -315,6 +315,8 @@ def test_logged_messages_are_routed_by_instance_and_kept_whatever_their_bytes_or
     ("Fatal py exception encountered: [doStep] PyObject_CallMethod\nValueError('m = -1 must be > 0')",
      "m = -1 must be > 0"),
     ("Fatal py exception encountered: [init]\nRuntimeError('no model')", "no model"),
+    ("Fatal py exception encountered: [doStep]\n  File \"model.py\", line 3\nValueError('the last line')",
+     "the last line"),
     ("Fatal py exception encountered: [doStep]\nFloatingPointError('overflow')", "overflow"),
     ("Fatal py exception encountered: [doStep]\nKeyError('tau.Q')", "KeyError('tau.Q')"),
     ("  a message of our own FMUs  ", "a message of our own FMUs"),
@@ -431,8 +433,10 @@ def _three_events_log():
     return _three_events()
 
 
-def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does(fmu_dir, tmp_path):
+def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does(fmu_dir, tmp_path, monkeypatch):
     from cosim.ssp import pack_ssp
+
+    monkeypatch.chdir(tmp_path)  # nothing may be read from, or left in, where the command runs
 
     ssd = write_system(system_for(fmu_dir, stop=1.0, step=0.1), tmp_path / "s.ssd")
     archive = pack_ssp(ssd, tmp_path / "s.ssp")

@@ -69,6 +69,17 @@ def test_the_allocation_round_trips_and_is_full_rank():
     assert np.allclose(product, np.eye(6), atol=1e-12)
 
 
+def test_each_column_of_the_allocation_is_the_direction_and_the_moment_r_cross_e():
+    """A geometry off every axis and tilted in every plane: each moment component has both its terms."""
+    positions = [(0.3, -0.2, 0.1), (-0.25, 0.15, -0.05), (0.1, 0.35, 0.2), (-0.4, -0.1, 0.15),
+                 (0.2, 0.05, -0.3), (-0.05, -0.3, 0.25)]
+    raw = [(1.0, 0.2, -0.1), (0.3, 1.0, 0.2), (-0.2, 0.1, 1.0), (0.5, -0.5, 0.4), (0.1, 0.6, -0.7), (0.7, 0.2, 0.6)]
+    directions = [tuple(np.array(e) / np.linalg.norm(e)) for e in raw]
+    B = np.array(Thrusters(tuple(positions), tuple(directions)).allocation())
+    expected = np.array([np.r_[e, np.cross(r, e)] for r, e in zip(positions, directions)]).T
+    np.testing.assert_allclose(B, expected, rtol=0, atol=1e-15)
+
+
 def test_dead_band_quantisation_limits_and_lag_of_the_thrusters():
     t = thrusters()
     f_max, f_rev, levels = 21.6, 14.0, 127
