@@ -450,6 +450,13 @@ def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does
     packed = ET.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
     units = {el.get("unit") for el in packed.iter("{http://ssp-standard.org/SSP1/SystemStructureCommon}Real")}
     assert {"m", "rad", "N", "N.m"} <= units  # the connectors keep their types and units
+    root = ET.parse(ssd).getroot()
+    connector = _first(root, "Connector")  # SSP lets a connector leave its type out: we cannot pack that
+    connector.remove(connector[0])
+    (tmp_path / "untyped.ssd").write_bytes(ET.tostring(root))
+    with pytest.raises(SspError) as err:
+        pack_ssp(tmp_path / "untyped.ssd", tmp_path / "untyped.ssp")
+    assert str(err.value) == "no type known for controller.eta.x; is it a variable of resources/StaController.fmu?"
 
 
 def test_timing_every_call_reports_each_kind_per_component_inside_the_loop(fmu_dir):
@@ -520,17 +527,26 @@ def test_every_call_of_the_driver_is_named_when_it_fails(build, api, request):
             f.do_step(0.05)
 
 
-def test_the_loops_raw_calls_raise_with_the_fmus_reason(fmus):
+@VERSIONS
+def test_the_loops_raw_calls_move_the_fmu_and_raise_with_its_reason(build, api, request):
     from cosim.fmu import FmuError, FmuInstance
 
-    with FmuInstance(fmus["AuvPlant"], "raw", {"noise": False}) as f:
-        write, read, step = f.writer(["tau.Z"]), f.reader(["eta.z"]), f.stepper(0.05)
-        write([math.nan])
-        with pytest.raises(FmuError, match=r"raw \(AuvPlant.fmu\): doStep failed at t = 0.0000 s: .*tau.Z"):
-            step(0.0)
-        with pytest.raises(FmuError, match="refusing to step after an earlier failure"):
+    with FmuInstance(request.getfixturevalue(build)["AuvPlant"], "raw", {"noise": False}) as f:
+        write, read, step = f.writer(["tau.Z", "tau.N"]), f.reader(["eta.z", "eta.psi", "tau_applied.Z"]), \
+            f.stepper(0.05)
+        write([20.0, -2.0])
+        step(0.0)
+        moved = read()
+        assert moved[0] > 0.0 and moved[1] < 0.0 and moved[2] > 0.0 and f.time == 0.05  # down, turning left
+        assert read() == moved and read() is not moved  # a new list each time, from the same buffer
+        write([math.nan, 0.0])
+        with pytest.raises(FmuError, match=r"raw \(AuvPlant.fmu\): doStep failed at t = 0.0500 s: .*tau.Z"):
             step(0.05)
-        assert read() == [0.0]  # reading is still allowed, and gives the last good state
+        with pytest.raises(FmuError, match="refusing to step after an earlier failure"):
+            step(0.1)
+        assert read() == moved  # reading is still allowed, and gives the last good state
+        with pytest.raises(FmuError, match=f"{api['set']} failed .*'eta.z' is an output"):
+            f.writer(["eta.z"])([1.0])
 
 
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
