@@ -160,6 +160,27 @@ int load(void) {
     return 1;
 }
 
+int slave_present(const char *resources) {
+    char path[4096], module[1024] = "";
+    size_t length = strlen(resources);
+    const char *sep = length && resources[length - 1] == '/' ? "" : "/";
+    snprintf(path, sizeof path, "%s%sslavemodule.txt", resources, sep);
+    FILE *file = fopen(path, "r");
+    if (file) {
+        if (!fgets(module, sizeof module, file)) module[0] = '\0';
+        fclose(file);
+    }
+    module[strcspn(module, "\n")] = '\0'; /* the first line, as the runtime reads it */
+    snprintf(path, sizeof path, "%s%s%s.py", resources, sep, module);
+    file = fopen(path, "r");
+    if (file) {
+        fclose(file);
+        return 1;
+    }
+    snprintf(problem, sizeof problem, "the FMU is incomplete: its slave script %s cannot be read", path);
+    return 0;
+}
+
 void instance_born(void) { live++; }
 
 void instance_freed(void) {

@@ -9,6 +9,9 @@ extern char problem[4096]; /* why load() failed */
 
 /* Bring Python (unless the host has it) and open the runtime's binary; 0 with `problem` set on failure. */
 int load(void);
+/* Whether the slave script that <resources>/slavemodule.txt names can be read; 0 with `problem` set if
+ * not. Both runtimes' binaries then call a NULL class and crash the host, so the shim refuses first. */
+int slave_present(const char *resources);
 /* Count instances, so the runtime's Python state is released with the last one. */
 void instance_born(void);
 void instance_freed(void);

@@ -72,7 +72,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3Str
                                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
                                                 fmi3IntermediateUpdateCallback intermediateUpdate) {
     (void)intermediateUpdate; /* the FMU declares no intermediate update */
-    if (!load()) {
+    if (!load() || !slave_present(resourcePath ? resourcePath : "")) {
         if (logMessage) logMessage(env, fmi3Error, "logStatusError", problem);
         return NULL;
     }
