@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -525,6 +526,41 @@ def test_every_call_of_the_driver_is_named_when_it_fails(build, api, request):
         f.set(["tau.Z"], [math.nan])
         with pytest.raises(FmuError, match=where + "doStep failed at t = 2.0500 s: .*tau.Z = nan"):
             f.do_step(0.05)
+
+
+@VERSIONS
+def test_an_fmu_without_its_slave_script_is_refused_with_the_reason_and_the_host_lives_on(build, api, request,
+                                                                                          tmp_path):
+    """Both runtimes' binaries call a NULL class, a segmentation fault of the host, for such an FMU."""
+    from cosim.fmu import FmuError, FmuInstance
+
+    fmu, script = request.getfixturevalue(build)["AuvPlant"], re.compile(r"resources/auvplant_[0-9a-f]+_fmu\.py")
+    broken = tmp_path / "AuvPlant.fmu"
+    with zipfile.ZipFile(fmu) as whole, zipfile.ZipFile(broken, "w") as part:
+        kept = [item for item in whole.infolist() if not script.fullmatch(item.filename)]
+        for item in kept:
+            part.writestr(item, whole.read(item))
+    assert len(kept) == len(zipfile.ZipFile(fmu).infolist()) - 1
+    with pytest.raises(FmuError, match=r"^incomplete \(AuvPlant.fmu\): instantiate failed at t = 0.0000 s: the FMU is "
+                                       r"incomplete: its slave script /\S+[^/]/resources/auvplant_[0-9a-f]+_fmu\.py "
+                                       r"cannot be read$"):
+        FmuInstance(broken, "incomplete")
+    with FmuInstance(fmu, "whole") as f:  # the host is still here, and a whole FMU runs in it
+        f.do_step(0.05)
+        with pytest.raises(TypeError):  # a caller's mistake is not the FMU's failure
+            f.get_real(["eta.z"])
+
+
+def test_a_failing_call_that_logs_nothing_is_explained_by_its_status(fmus):
+    from cosim.fmu import _ROUTES, FmuError, FmuInstance
+
+    with FmuInstance(fmus["AuvPlant"], "mute") as f:
+        _ROUTES["mute"] = []  # what the FMU logs now goes elsewhere: as an FMU that logs nothing
+        with pytest.raises(FmuError) as err:
+            f.get_real([99999])
+    assert str(err.value) == "mute (AuvPlant.fmu): getReal failed at t = 0.0000 s: fmi2GetReal failed with " \
+                             "status 3 (error)."
+
 
 
 @VERSIONS

@@ -214,27 +214,6 @@ def test_every_bad_call_returns_an_error_and_a_new_instance_works(fmus, name):
         assert all(math.isfinite(x) for x in fresh.get(fresh.names("output")))
 
 
-@pytest.mark.parametrize("version", ["fmus", "fmus3"])
-def test_an_fmu_without_its_slave_script_is_refused_with_the_reason_and_the_host_lives_on(request, version,
-                                                                                          tmp_path):
-    """Both runtimes' binaries call a NULL class, a segmentation fault of the host, for such an FMU."""
-    from cosim.fmu import FmuError
-
-    fmu, script = request.getfixturevalue(version)["AuvPlant"], re.compile(r"resources/auvplant_[0-9a-f]+_fmu\.py")
-    broken = tmp_path / "AuvPlant.fmu"
-    with zipfile.ZipFile(fmu) as whole, zipfile.ZipFile(broken, "w") as part:
-        kept = [item for item in whole.infolist() if not script.fullmatch(item.filename)]
-        for item in kept:
-            part.writestr(item, whole.read(item))
-    assert len(kept) == len(zipfile.ZipFile(fmu).infolist()) - 1
-    with pytest.raises(FmuError, match=r"^incomplete \(AuvPlant.fmu\): instantiate failed at t = 0.0000 s: the FMU is "
-                                       r"incomplete: its slave script /\S+[^/]/resources/auvplant_[0-9a-f]+_fmu\.py "
-                                       r"cannot be read$"):
-        FmuInstance(broken, "incomplete")
-    with FmuInstance(fmu, "whole") as f:  # the host is still here, and a whole FMU runs in it
-        f.do_step(0.05)
-
-
 @pytest.mark.parametrize("parameters, message", [
     ({"m": -1.0}, "parameter m = -1.0 must be > 0"),
     ({"h": 1e-320}, "RK4 sub-steps"),
