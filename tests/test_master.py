@@ -517,8 +517,10 @@ def test_every_call_of_the_driver_is_named_when_it_fails(build, api, request):
         where = r"named \(AuvPlant.fmu\): "
         with pytest.raises(FmuError, match=where + api["set"] + " failed at t = 0.0000 s: .*'eta.z' is an output"):
             f.set(["eta.z"], [1.0])
-        with pytest.raises(FmuError, match=where + api["get"] + " failed .*99999"):
-            f.get_real([99999])
+        with pytest.raises(FmuError) as err:
+            f.get_real([99999])  # only this call's message, not the refusal before it
+        assert str(err.value) == f"named (AuvPlant.fmu): {api['get']} failed at t = 0.0000 s: AuvPlant 'named': " \
+                                 f"{api['get']}: value reference 99999 is not a variable of AuvPlant"
         with pytest.raises(FmuError, match=where + f"set{api['state']} failed .*UnpicklingError"):
             f.set_state(f.deserialize_state(b"not a state"))
         f.do_step(0.05, time=2.0)
