@@ -572,6 +572,8 @@ def test_the_loops_raw_calls_move_the_fmu_and_raise_with_its_reason(build, api, 
     with FmuInstance(request.getfixturevalue(build)["AuvPlant"], "raw", {"noise": False}) as f:
         write, read, step = f.writer(["tau.Z", "tau.N"]), f.reader(["eta.z", "eta.psi", "tau_applied.Z"]), \
             f.stepper(0.05)
+        with pytest.raises(FmuError):
+            f.get_real([99999])  # an error logged before: the raw calls judge only what they log themselves
         write([20.0, -2.0])
         step(0.0)
         moved = read()
@@ -583,6 +585,7 @@ def test_the_loops_raw_calls_move_the_fmu_and_raise_with_its_reason(build, api, 
         with pytest.raises(FmuError, match="refusing to step after an earlier failure"):
             step(0.1)
         assert read() == moved  # reading is still allowed, and gives the last good state
+        write([0.0, 0.0])  # and so is setting inputs
         with pytest.raises(FmuError, match=f"{api['set']} failed .*'eta.z' is an output"):
             f.writer(["eta.z"])([1.0])
 
