@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -126,6 +127,33 @@ def test_scenario_file_round_trips(tmp_path):
     (tmp_path / "more.toml").write_text(text)
     again = load_scenario(tmp_path / "more.toml")
     assert (again.title, again.vehicle, again.parameters) == (sc.title, sc.vehicle, sc.parameters)
+
+
+def test_a_scenarios_vehicle_is_a_named_set_or_a_file_beside_the_scenario_and_its_own_values_win(tmp_path,
+                                                                                                   monkeypatch):
+    from plant.parameters import VEHICLE_DIR, parameter_set
+
+    monkeypatch.chdir(tmp_path)  # relative files are found beside the scenario, not where it is run
+    heavy = json.loads((VEHICLE_DIR / "bluerov2_heavy.json").read_text())
+    heavy["parameters"]["m"]["value"] = 12.5
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mine.json").write_text(json.dumps(heavy))
+    sc = load_scenario("s1_nominal")
+    sc.vehicle, sc.parameters["plant"] = "bluerov2_heavy", {"noise": False}
+    assert sc.plant_values() == {**parameter_set("bluerov2_heavy"), "noise": False}
+    sc.vehicle = "mine.json"
+    (tmp_path / "sub" / "s.toml").write_text(dump_scenario(sc))
+    beside = load_scenario(tmp_path / "sub" / "s.toml")
+    assert beside.plant_values() == {**parameter_set(tmp_path / "sub" / "mine.json"), "noise": False}
+    assert beside.plant_values()["m"] == 12.5
+    heavy["parameters"]["m"]["value"] = 7.0
+    (tmp_path / "mine.json").write_text(json.dumps(heavy))
+    assert dataclasses.replace(sc, source="<memory>").plant_values()["m"] == 7.0  # made in memory: from here
+    (tmp_path / "sub" / "mine.json").unlink()
+    with pytest.raises(ScenarioError) as err:
+        beside.plant_values()
+    assert str(err.value) == f"{tmp_path / 'sub' / 's.toml'}: vehicle: no vehicle parameter set " \
+                             f"'{tmp_path / 'sub' / 'mine.json'}' (known: bluerov2_heavy, leonard)"
 
 
 def test_ssd_round_trips_through_the_master(fmu_dir, tmp_path):
