@@ -227,17 +227,62 @@ def _rewired(fmu_dir, tmp_path, old, new):
     return read_ssd(ssd)
 
 
-def test_connection_to_a_missing_variable_names_it(fmu_dir, tmp_path):
-    system = _rewired(fmu_dir, tmp_path, 'endConnector="eta.z"', 'endConnector="eta.depth"')
-    with pytest.raises(CosimError, match=r"controller has no variable 'eta.depth'"):
+@pytest.mark.parametrize("old, new, message", [
+    ('endConnector="eta.z"', 'endConnector="eta.depth"',
+     "connection plant.y.z -> controller.eta.depth: controller has no variable 'eta.depth'"),
+    ('startConnector="y.z" endElement="controller"', 'startConnector="y.depth" endElement="controller"',
+     "connection plant.y.depth -> controller.eta.z: plant has no variable 'y.depth'"),
+    ('startElement="plant" startConnector="y.x"', 'startElement="plant" startConnector="tau.X"',
+     "connection plant.tau.X -> controller.eta.x: the start 'tau.X' is an input, not an output"),
+    ('endElement="controller" endConnector="eta.x"', 'endElement="controller" endConnector="tau.X"',
+     "connection plant.y.x -> controller.tau.X: the end 'tau.X' is an output, not an input"),
+])
+def test_a_connection_the_fmus_cannot_make_is_named_before_anything_runs(fmu_dir, tmp_path, old, new, message):
+    system = _rewired(fmu_dir, tmp_path, old, new)
+    with pytest.raises(CosimError) as err:
         run_system(system)
+    assert str(err.value) == message
 
 
-def test_mismatched_causality_is_named(fmu_dir, tmp_path):
-    system = _rewired(fmu_dir, tmp_path, 'startElement="plant" startConnector="y.x"',
-                      'startElement="plant" startConnector="tau.X"')
-    with pytest.raises(CosimError, match=r"the start 'tau.X' is an input, not an output"):
-        run_system(system)
+def test_run_system_refuses_what_it_cannot_run_and_runs_from_the_systems_start(fmu_dir):
+    system = system_for(fmu_dir, stop=1.0, step=0.1)
+    with pytest.raises(CosimError) as err:
+        run_system(system, "rk4")
+    assert str(err.value) == "unknown algorithm 'rk4'; choose one of jacobi, gauss-seidel"
+    for step, shown in ((0.0, "0.0"), (-0.1, "-0.1"), (math.inf, "inf")):
+        with pytest.raises(CosimError) as err:
+            run_system(dataclasses.replace(system, step_size=step))
+        assert str(err.value) == f"step size {shown} must be > 0"
+    with pytest.raises(CosimError) as err:
+        run_system(system, stop_time=0.0)
+    assert str(err.value) == "stop time 0.0 must be after the start time 0.0"
+    late = dataclasses.replace(system, start_time=1.0, stop_time=2.0)
+    assert run_system(late).data["time"].tolist() == (1.0 + 0.1 * np.arange(11)).tolist()
+    assert run_system(late, stop_time=1.5).data["time"][-1] == 1.5
+
+
+def test_timings_say_how_long_loading_and_the_loop_took(fmu_dir):
+    timings = {}
+    start = time.perf_counter()
+    run_system(system_for(fmu_dir, stop=1.0), timings=timings)
+    wall = time.perf_counter() - start
+    assert set(timings) == {"load", "loop"}  # per call only when asked for
+    assert 0.0 < timings["load"] and 0.0 < timings["loop"] and timings["load"] + timings["loop"] < wall
+
+
+def test_ctrl_c_during_a_run_stops_it_at_the_next_step(fmu_dir):
+    import signal
+
+    seen = []
+
+    def progress(t, end):
+        seen.append(t)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_system(system_for(fmu_dir, stop=1.0), progress=progress)
+    assert len(seen) == 3
 
 
 def test_bad_scenario_fields_are_named(tmp_path, fmu_dir):
