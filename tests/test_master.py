@@ -156,6 +156,44 @@ def test_a_scenarios_vehicle_is_a_named_set_or_a_file_beside_the_scenario_and_it
                              f"'{tmp_path / 'sub' / 'mine.json'}' (known: bluerov2_heavy, leonard)"
 
 
+def test_build_system_takes_the_vehicle_types_the_values_and_names_the_fmus_beside_their_base(fmu_dir, tmp_path):
+    from plant.parameters import parameter_set
+
+    sc = load_scenario("s1_nominal")
+    sc.vehicle, sc.parameters["plant"] = "bluerov2_heavy", {"seed": 3}
+    sc.parameters["controller"] = {"Kp.z": 4}
+    system = build_system(sc, "PD", fmu_dir)
+    plant, controller = system.component("plant").parameters, system.component("controller").parameters
+    assert plant == {**parameter_set("bluerov2_heavy"), "seed": 3}
+    assert controller["Kp.z"] == 4.0 and type(controller["Kp.z"]) is float  # a Real, whatever was written
+    assert (controller["law"], controller["Ts"]) == (0, 0.05)
+    assert [c.source for c in system.components] == [f"{m}.fmu" for m in
+                                                     ("StaController", "AuvPlant", "Trajectory", "Disturbance")]
+    for value in (True, "heavy"):
+        sc.parameters["controller"] = {"Kp.z": value}
+        with pytest.raises(ScenarioError) as err:
+            build_system(sc, "PD", fmu_dir)
+        assert str(err.value) == f"{sc.source}: parameters.controller.Kp.z = {value!r} must be Real"
+    with pytest.raises(ScenarioError) as err:
+        build_system(sc, "LQR", fmu_dir)
+    assert str(err.value) == "unknown law 'LQR'; known laws: PD, PID, RPD, BS, RBS"
+    with pytest.raises(ScenarioError) as err:
+        build_system(sc, "PD", tmp_path)
+    assert str(err.value) == f"FMU for 'controller' not found at {tmp_path / 'StaController.fmu'}; run " \
+                             "'auv-cosim build' first"
+
+
+@pytest.mark.parametrize("name", ["a/b", "a..b", "..", "", 5, None, "-x"])
+def test_a_name_that_would_not_be_a_plain_file_name_is_refused(name):
+    from cosim.scenario import check_name
+
+    with pytest.raises(ScenarioError) as err:
+        check_name(name)
+    assert str(err.value) == f"name = {name!r} must be a plain file name (letters, digits, '_', '.', '+', '-'; " \
+                             "no '/' or '..')"
+    assert check_name("s1_nominal.v2+b-c") == "s1_nominal.v2+b-c"
+
+
 def test_ssd_round_trips_through_the_master(fmu_dir, tmp_path):
     system = system_for(fmu_dir, stop=5.0)
     ssd = write_system(system, tmp_path / "sys" / "SystemStructure.ssd")
