@@ -183,6 +183,21 @@ def test_build_system_takes_the_vehicle_types_the_values_and_names_the_fmus_besi
                              "'auv-cosim build' first"
 
 
+def test_a_horizon_names_the_value_that_is_not_a_positive_number():
+    from cosim.scenario import check_horizon
+
+    for stop, step, key, value in ((-1.0, 0.05, "stop_time", "-1.0"), (10.0, True, "step_size", "True"),
+                                   (math.nan, 0.05, "stop_time", "nan"), (10.0, "0.05", "step_size", "'0.05'")):
+        with pytest.raises(ScenarioError) as err:
+            check_horizon(stop, step)
+        assert str(err.value) == f"{key} = {value} must be a positive number"
+    assert check_horizon(10, 0.05) == 200
+
+
+def test_a_scenario_without_a_vehicle_or_plant_values_gives_the_plant_nothing():
+    assert Scenario("bare").plant_values() == {}
+
+
 @pytest.mark.parametrize("name", ["a/b", "a..b", "..", "", 5, None, "-x"])
 def test_a_name_that_would_not_be_a_plain_file_name_is_refused(name):
     from cosim.scenario import check_name
@@ -662,6 +677,23 @@ def test_an_fmu_without_its_slave_script_is_refused_with_the_reason_and_the_host
         f.do_step(0.05)
         with pytest.raises(TypeError):  # a caller's mistake is not the FMU's failure
             f.get_real(["eta.z"])
+
+
+def test_a_call_that_returns_ok_but_logs_an_error_has_failed(fmus):
+    from cosim.fmu import FmuError, FmuInstance
+
+    with FmuInstance(fmus["AuvPlant"], "quiet") as f:
+        f.messages.append(("warning", "logged before the call"))
+        read = f._slave.getReal
+
+        def quietly_failing(vrs):  # an FMU whose status does not say what it logged
+            f.messages.append(("error", "a value was lost"))
+            return read(vrs)
+
+        f._slave.getReal = quietly_failing
+        with pytest.raises(FmuError) as err:
+            f.get(["eta.z"])
+    assert str(err.value) == "quiet (AuvPlant.fmu): getReal failed at t = 0.0000 s: a value was lost"
 
 
 def test_a_failing_call_that_logs_nothing_is_explained_by_its_status(fmus):
