@@ -183,6 +183,58 @@ def test_build_system_takes_the_vehicle_types_the_values_and_names_the_fmus_besi
                              "'auv-cosim build' first"
 
 
+SCENARIO_FAULTS = {
+    'name = ': "not valid TOML (Invalid value (at end of document))",
+    'name = "x"\nspeed = 3': "unknown field ['speed']; fields are ['laws', 'name', 'parameters', 'step_size', "
+                              "'stop_time', 'title', 'vehicle']",
+    'title = "no name"': "the field 'name' is missing",
+    'name = "a/b"': "name = 'a/b' must be a plain file name (letters, digits, '_', '.', '+', '-'; no '/' or '..')",
+    'name = "x"\nstop_time = -1': "stop_time = -1 must be a positive number",
+    'name = "x"\nstop_time = 10.0\nstep_size = 0.3':
+        "step_size = 0.3 does not divide stop_time = 10.0 (33.3333 steps): use stop_time = 9.9 or 10.2, or "
+        "step_size = 0.294118 or 0.285714",  # 33 x 0.3 and 34 x 0.3; 10 / 34 and 10 / 35
+    'name = "x"\nstop_time = 0.05\nstep_size = 0.1':
+        "step_size = 0.1 does not divide stop_time = 0.05 (0.5 steps): use stop_time = 0.1, or step_size = 0.05 or "
+        "0.025",  # no stop time of zero steps is offered
+    'name = "x"\nlaws = "PD"': "laws = 'PD' must be a list of law names",
+    'name = "x"\nlaws = ["PD", 3]': "laws = ['PD', 3] must be a list of law names",
+    'name = "x"\nlaws = ["LQR"]': "laws: unknown law 'LQR'; known laws: PD, PID, RPD, BS, RBS",
+    'name = "x"\nlaws = []': "laws: at least one law is needed",
+    'name = "x"\nvehicle = 3': "vehicle = 3 must be a parameter set's name or JSON file",
+    'name = "x"\nparameters = 3': "'parameters' must be tables [parameters.<component>]",
+    'name = "x"\n[parameters]\nm = 3': "'parameters' must be tables [parameters.<component>]",
+    'name = "x"\n[parameters.rudder]\nangle = 3': "parameters: unknown component ['rudder']; components are "
+                                                   "controller, plant, trajectory, disturbance",
+}
+
+
+@pytest.mark.parametrize("text", SCENARIO_FAULTS)
+def test_each_fault_of_a_scenario_file_is_named_with_the_file(text, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(err.value) == f"{path}: {SCENARIO_FAULTS[text]}"
+
+
+def test_a_scenario_takes_its_defaults_and_its_given_values_and_text_is_named_as_text():
+    from cosim.scenario import parse_scenario
+
+    bare = parse_scenario('name = "x"')
+    assert (bare.title, bare.vehicle, bare.laws, bare.stop_time, bare.step_size, bare.parameters, bare.source) == \
+        ("", None, ["PD", "PID", "RPD"], 70.0, 0.05, {}, "<text>")
+    given = parse_scenario('name = "x"\ntitle = "t"\nlaws = ["BS"]\nstop_time = 2.0\nstep_size = 0.1\n'
+                           '[parameters.plant]\nm = 30.0', "here.toml")
+    assert (given.title, given.laws, given.stop_time, given.step_size, given.parameters, given.source) == \
+        ("t", ["BS"], 2.0, 0.1, {"plant": {"m": 30.0}}, "here.toml")
+    with pytest.raises(ScenarioError, match=r"^<text>: laws: at least one law is needed$"):
+        parse_scenario('name = "x"\nlaws = []')
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("s9_unknown")
+    assert str(err.value) == "no scenario 's9_unknown': not a file, nor one of bluerov2_nominal, s1_nominal, " \
+                             "s2_parametric, s3_payload, s4_pushes"
+
+
 def test_a_horizon_names_the_value_that_is_not_a_positive_number():
     from cosim.scenario import check_horizon
 
@@ -191,7 +243,8 @@ def test_a_horizon_names_the_value_that_is_not_a_positive_number():
         with pytest.raises(ScenarioError) as err:
             check_horizon(stop, step)
         assert str(err.value) == f"{key} = {value} must be a positive number"
-    assert check_horizon(10, 0.05) == 200
+    assert check_horizon(10, 0.05) == 200 and check_horizon(0.05, 0.05) == 1
+    assert check_horizon(100 + 5e-8, 0.5) == 200  # within 1e-9 of the stop time, relative
 
 
 def test_a_scenario_without_a_vehicle_or_plant_values_gives_the_plant_nothing():
@@ -338,19 +391,14 @@ def test_ctrl_c_during_a_run_stops_it_at_the_next_step(fmu_dir):
     assert len(seen) == 3
 
 
-def test_bad_scenario_fields_are_named(tmp_path, fmu_dir):
-    cases = {'name = "x"\nlaws = ["LQR"]\n': "unknown law 'LQR'",
-             'name = "x"\nspeed = 3\n': "unknown field",
-             'name = "x"\n[parameters.plant]\nmass = 3.0\n': "'mass' is not a parameter of AuvPlant",
-             'name = "x"\n[parameters.plant]\nseed = 1.5\n': "seed = 1.5 must be Integer",
-             'name = "x"\nstop_time = -1\n': "stop_time"}
+def test_parameters_an_fmu_does_not_have_or_of_the_wrong_type_are_named(tmp_path, fmu_dir):
+    cases = {'name = "x"\n[parameters.plant]\nmass = 3.0\n': "'mass' is not a parameter of AuvPlant",
+             'name = "x"\n[parameters.plant]\nseed = 1.5\n': "seed = 1.5 must be Integer"}
     for i, (text, needle) in enumerate(cases.items()):
         path = tmp_path / f"s{i}.toml"
         path.write_text(text)
         with pytest.raises(ScenarioError, match=needle):
             build_system(load_scenario(path), "RPD", fmu_dir)
-    with pytest.raises(ScenarioError, match="unknown law 'LQR'"):
-        build_system(Scenario("x"), "LQR", fmu_dir)
 
 
 def test_cli_reports_bad_input_without_traceback(fmu_dir, tmp_path):
