@@ -367,6 +367,20 @@ def test_run_system_refuses_what_it_cannot_run_and_runs_from_the_systems_start(f
     assert run_system(late, stop_time=1.5).data["time"][-1] == 1.5
 
 
+@pytest.mark.parametrize("build", ["fmus", "fmus3"])
+def test_a_run_started_later_gives_the_references_and_pushes_of_its_own_times(build, request):
+    """The sources (trajectory, disturbance) are functions of time: from a start at 9 s, during the first push
+    (10 s) and the first depth ramp (from 5 s), they give what a run from 0 s gave at the same times."""
+    pushes = system_for(request.getfixturevalue(build)["AuvPlant"].parent, scenario="s4_pushes", stop=12.0)
+    whole = run_system(pushes).data[180:]  # from t = 9 s
+    late = run_system(dataclasses.replace(pushes, start_time=9.0)).data
+    np.testing.assert_allclose(late["time"], whole["time"], rtol=0, atol=1e-12)
+    sources = [c for c in whole.dtype.names if c.startswith(("trajectory.", "disturbance."))]
+    assert np.ptp(late["disturbance.w.Z"]) > 5.0 and np.ptp(late["trajectory.eta_d.z"]) > 0.05
+    for column in sources:
+        np.testing.assert_allclose(late[column], whole[column], rtol=1e-9, atol=1e-12, err_msg=column)
+
+
 def test_timings_say_how_long_loading_and_the_loop_took(fmu_dir):
     timings = {}
     start = time.perf_counter()
