@@ -741,6 +741,39 @@ def test_an_fmu_without_its_slave_script_is_refused_with_the_reason_and_the_host
             f.get_real(["eta.z"])
 
 
+def test_what_is_not_an_fmu_or_not_its_parameter_is_named_before_any_call(fmus, tmp_path):
+    from cosim.fmu import FmuError, FmuInstance
+
+    (tmp_path / "text.fmu").write_text("not an archive")
+    with zipfile.ZipFile(tmp_path / "empty.fmu", "w") as z:
+        z.writestr("resources/nothing.txt", "")
+    description = zipfile.ZipFile(fmus["Trajectory"]).read("modelDescription.xml").decode()
+    model_exchange = re.sub(r"<CoSimulation[^>]*>(.*?</CoSimulation>)?", "<ModelExchange modelIdentifier=\"x\"/>",
+                            description, flags=re.S)
+    with zipfile.ZipFile(tmp_path / "me.fmu", "w") as z:
+        z.writestr("modelDescription.xml", model_exchange)
+    cases = [(tmp_path / "none.fmu", f"x: FMU file {tmp_path / 'none.fmu'} does not exist (run 'auv-cosim build')"),
+             (tmp_path / "text.fmu", f"x: {tmp_path / 'text.fmu'} is not an FMU (not a zip archive)"),
+             (tmp_path / "empty.fmu", f"x: {tmp_path / 'empty.fmu'} has no readable modelDescription.xml: "),
+             (tmp_path / "me.fmu", "x: me.fmu is not an FMI 2.0 or 3.0 co-simulation FMU (fmiVersion 2.0)")]
+    for path, message in cases:
+        with pytest.raises(FmuError) as err:
+            FmuInstance(path, "x")
+        assert str(err.value).startswith(message) and (message.endswith(": ") or str(err.value) == message)
+    for values, message in (({"tau.Z": 1.0}, "p: 'tau.Z' is an input, not a parameter"),
+                            ({"rudder": 1.0}, "p: AuvPlant.fmu has no variable 'rudder'"),
+                            ({"seed": 1.5}, "p: parameter seed is Integer; got 1.5"),
+                            ({"seed": True}, "p: parameter seed is Integer; got True"),
+                            ({"noise": 1}, "p: parameter noise is Boolean; got 1"),
+                            ({"m": "heavy"}, "p: parameter m is Real; got 'heavy'")):
+        with pytest.raises(FmuError) as err:
+            FmuInstance(fmus["AuvPlant"], "p", values)
+        assert str(err.value) == message
+    with FmuInstance(fmus["AuvPlant"], "twice", {"seed": 2, "m": 30}) as f:
+        f.close()  # and again on leaving the block: closing is safe to repeat
+    assert not f._alive
+
+
 def test_a_call_that_returns_ok_but_logs_an_error_has_failed(fmus):
     from cosim.fmu import FmuError, FmuInstance
 
