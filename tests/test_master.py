@@ -239,12 +239,20 @@ def test_a_horizon_names_the_value_that_is_not_a_positive_number():
     from cosim.scenario import check_horizon
 
     for stop, step, key, value in ((-1.0, 0.05, "stop_time", "-1.0"), (10.0, True, "step_size", "True"),
+                                   (0, 0.05, "stop_time", "0"), (10.0, 0.0, "step_size", "0.0"),
                                    (math.nan, 0.05, "stop_time", "nan"), (10.0, "0.05", "step_size", "'0.05'")):
         with pytest.raises(ScenarioError) as err:
             check_horizon(stop, step)
         assert str(err.value) == f"{key} = {value} must be a positive number"
     assert check_horizon(10, 0.05) == 200 and check_horizon(0.05, 0.05) == 1
     assert check_horizon(100 + 5e-8, 0.5) == 200  # within 1e-9 of the stop time, relative
+
+
+def test_a_toml_file_is_read_from_its_path_when_no_text_is_given(tmp_path):
+    from cosim.scenario import read_toml
+
+    (tmp_path / "f.toml").write_text('a = 1\n[b]\nc = "d"\n')
+    assert read_toml(tmp_path / "f.toml", {"a", "b"}, ("a",), ValueError) == {"a": 1, "b": {"c": "d"}}
 
 
 def test_a_scenario_without_a_vehicle_or_plant_values_gives_the_plant_nothing():
