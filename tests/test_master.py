@@ -782,6 +782,25 @@ def test_what_is_not_an_fmu_or_not_its_parameter_is_named_before_any_call(fmus, 
     assert not f._alive
 
 
+@pytest.mark.parametrize("build", ["fmus", "fmus3"])
+def test_closing_an_instance_frees_the_model_inside_the_fmu(build, request):
+    import gc
+
+    from cosim.fmu import FmuInstance
+
+    def models() -> int:  # the slave objects the FMU's runtime made, in this process
+        gc.collect()
+        return sum(type(o).__name__ == "AuvPlant" and type(o).__module__.startswith("auvplant_")
+                   for o in gc.get_objects())
+
+    before = models()
+    for i in range(3):
+        with FmuInstance(request.getfixturevalue(build)["AuvPlant"], f"freed{i}") as f:
+            f.do_step(0.05)
+            assert models() == before + 1
+    assert models() == before
+
+
 def test_a_call_that_returns_ok_but_logs_an_error_has_failed(fmus):
     from cosim.fmu import FmuError, FmuInstance
 
