@@ -398,6 +398,31 @@ def test_timings_say_how_long_loading_and_the_loop_took(fmu_dir):
     assert 0.0 < timings["load"] and 0.0 < timings["loop"] and timings["load"] + timings["loop"] < wall
 
 
+def test_ctrl_c_while_the_fmus_load_is_taken_once_they_are_loaded(fmu_dir, monkeypatch):
+    """Taken inside an FMU's Python (its bundle import, its initialisation), it would be a failed call."""
+    import signal
+
+    import cosim.master as master
+
+    made, closed = [], []
+
+    class Watched(master.FmuInstance):
+        def __init__(self, path, name, *args):
+            if not made:
+                signal.raise_signal(signal.SIGINT)
+            super().__init__(path, name, *args)
+            made.append(name)
+
+        def close(self):
+            closed.append(self.name)
+            super().close()
+
+    monkeypatch.setattr(master, "FmuInstance", Watched)
+    with pytest.raises(KeyboardInterrupt):
+        run_system(system_for(fmu_dir, stop=1.0))
+    assert made == ["controller", "plant", "trajectory", "disturbance"] and closed == made
+
+
 def test_ctrl_c_during_a_run_stops_it_at_the_next_step(fmu_dir):
     import signal
 
