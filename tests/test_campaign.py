@@ -212,7 +212,8 @@ def test_ctrl_c_keeps_the_finished_rows_and_the_rerun_completes_the_rest(fmu_dir
     import signal
     import time
 
-    spec = write(tmp_path, SMALL.replace("samples = 8", "samples = 20").replace("stop_time = 4.0", "stop_time = 10.0"))
+    # 40 runs of 30 s: about 5 s of work on two workers, so the interrupt lands with most of it left
+    spec = write(tmp_path, SMALL.replace("samples = 8", "samples = 20").replace("stop_time = 4.0", "stop_time = 30.0"))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "cosim.cli", "campaign", str(spec), "--workers", "2", "--out", str(out),
            "--fmus", str(fmu_dir), "--quiet"]
@@ -220,7 +221,8 @@ def test_ctrl_c_keeps_the_finished_rows_and_the_rerun_completes_the_rest(fmu_dir
     results = out / "results.csv"
     deadline = time.time() + 120
     while time.time() < deadline and stored(out) < 4:
-        time.sleep(0.2)
+        time.sleep(0.1)
+    assert proc.poll() is None, "the campaign ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -98,6 +98,7 @@ def test_an_interrupted_tuning_keeps_its_trials_and_continues_to_the_budget(fmu_
     deadline = time.time() + 120
     while time.time() < deadline and len(complete_trials(out)) < 2:
         time.sleep(0.2)
+    assert proc.poll() is None, "the tuning ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=60)
     assert proc.returncode == 130
