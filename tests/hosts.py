@@ -27,6 +27,13 @@ HOST_CASES = {
 }
 
 
+def with_ctrl_c(cmd: list) -> list:
+    """``cmd`` started as a terminal starts it, with Ctrl-C at its default. A shell without job control
+    starts background jobs with SIGINT ignored, and children inherit that: a test run so (CI launched
+    with ``&``) would otherwise send its interrupts to processes that ignore them."""
+    return [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+            "os.execv(sys.argv[1], sys.argv[1:])", *map(str, cmd)]
+
 def compile_host(folder: Path, fmi: int = 2) -> Path:
     """The C host of FMI version ``fmi``: tests/c_host/host.c (2) or host3.c (3)."""
     source = "host.c" if fmi == 2 else "host3.c"

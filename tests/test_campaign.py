@@ -15,6 +15,8 @@ import pytest
 from cosim.studies.campaign import CampaignError, load_campaign, run_campaign
 from cosim.studies.report import summarize, write_report
 
+from .hosts import with_ctrl_c
+
 EXAMPLE = Path(__file__).parent.parent / "examples" / "campaign.toml"
 
 SMALL = """
@@ -217,7 +219,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_the_rerun_completes_the_rest(fmu_dir
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "cosim.cli", "campaign", str(spec), "--workers", "2", "--out", str(out),
            "--fmus", str(fmu_dir), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(with_ctrl_c(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = out / "results.csv"
     deadline = time.time() + 120
     while time.time() < deadline and stored(out) < 4:

@@ -14,7 +14,7 @@ import pytest
 
 from cosim.studies.tune import dominates
 
-from .hosts import ROOT
+from .hosts import ROOT, with_ctrl_c
 from .test_campaign import SMALL
 
 TUNE = """
@@ -94,7 +94,7 @@ def test_an_interrupted_tuning_keeps_its_trials_and_continues_to_the_budget(fmu_
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "cosim.cli", "tune", str(spec), "--serial", "--out", str(out), "--fmus",
            str(fmu_dir), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    proc = subprocess.Popen(with_ctrl_c(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.time() + 120
     while time.time() < deadline and len(complete_trials(out)) < 2:
         time.sleep(0.2)
