@@ -246,8 +246,9 @@ class FmuInstance:
         return self._slave._functions[self._api.raw(method)], args, buf
 
     def _check(self, what: str, status: int, seen: int) -> None:
-        """Raise if a raw call (fmpy's method ``what``) returned worse than a warning or logged an error."""
-        if status > 1 or _errors_logged(self.messages[seen:]):
+        """Raise if a raw call (fmpy's method ``what``) returned worse than a warning or logged an error. Run
+        after every call of the loop: nothing is sliced unless something was logged."""
+        if status > 1 or (len(self.messages) != seen and _errors_logged(self.messages[seen:])):
             raise FmuError(self._describe(what, seen, f"{self._api.raw(what)} returned {_status(status)}"))
 
     def set(self, names, values) -> None:
