@@ -116,10 +116,11 @@ class TableSlave:
         # value reference -> variable row, per kind (the variables are numbered in table order)
         self._rows = dict(enumerate(self.VARIABLES))
         self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind} for kind in KINDS}
-        # what may be set: inputs and parameters until initialised, inputs only after
-        self._settable = {phase: {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality in allowed}
-                                  for kind, names in self._names.items()}
-                          for phase, allowed in (("initialising", ("input", "parameter")), ("stepping", ("input",)))}
+        # what may be set: inputs and parameters until initialised (_settable), inputs only after (_inputs)
+        self._settable = {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality in ("input", "parameter")}
+                          for kind, names in self._names.items()}
+        self._inputs = {kind: {vr: n for vr, n in names.items() if self._rows[vr].causality == "input"}
+                        for kind, names in self._names.items()}
         for vr, row in self._rows.items():
             self.v[row.name] = row.start
             self.declare(vr, row)
@@ -231,7 +232,7 @@ class TableSlave:
     def _set(self, call: str, kind: str, vrs, values) -> None:
         # values arrive from the binaries already typed (C doubles, ints, booleans)
         try:
-            table = self._settable["stepping" if self.phase in ("stepping", "terminated") else "initialising"][kind]
+            table = (self._inputs if self.phase in ("stepping", "terminated") else self._settable)[kind]
             names = self._lookup(table, kind, vrs)
             if len(values) != len(names):
                 raise CallRefused(f"{len(names)} value references but {len(values)} values")
