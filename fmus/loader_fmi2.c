@@ -53,10 +53,9 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
     }
 
 /* The folder pythonfmu makes of the resource URI: "%20" read as a space, the first "file://" dropped. */
-static const char *resource_folder(const char *uri) {
-    static char folder[4096];
+static const char *resource_folder(const char *uri, char *folder, size_t size) {
     size_t n = 0;
-    for (const char *s = uri ? uri : ""; *s && n + 1 < sizeof folder; n++)
+    for (const char *s = uri ? uri : ""; *s && n + 1 < size; n++)
         if (strncmp(s, "%20", 3) == 0) folder[n] = ' ', s += 3;
         else folder[n] = *s++;
     folder[n] = '\0';
@@ -71,7 +70,8 @@ EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean loggingOn) {
-    if (!load() || !slave_present(resource_folder(fmuResourceLocation))) {
+    char folder[4096];
+    if (!load() || !slave_present(resource_folder(fmuResourceLocation, folder, sizeof folder))) {
         if (functions && functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
                               "%s", problem);
