@@ -23,7 +23,9 @@ from cosim.master import COMMAND_DELAY, CosimError, run_system
 from cosim.metrics import summarize
 from cosim.results import read_csv, read_summary, write_csv
 from cosim.scenario import Scenario, ScenarioError, build_system, dump_scenario, load_scenario, write_system
-from cosim.ssp import Connection, SspError, read_ssd
+from cosim.ssp import NS, Connection, SspError, read_ssd
+
+SSD, SSC, SSV = (f"{{{NS[p]}}}" for p in ("ssd", "ssc", "ssv"))  # ElementTree's tag prefixes
 
 REFERENCE = Path(__file__).parent / "reference"
 REFERENCE_COLUMNS = ["time", "plant.eta.z", "plant.eta.psi", "plant.tau_applied.Z", "plant.tau_applied.N",
@@ -670,7 +672,7 @@ def test_an_ssp_archive_carries_the_system_and_its_fmus_and_runs_as_the_ssd_does
     assert system.connections == read_ssd(ssd).connections
     np.testing.assert_array_equal(run_system(system).data, run_system(read_ssd(ssd)).data)
     packed = ET.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
-    units = {el.get("unit") for el in packed.iter("{http://ssp-standard.org/SSP1/SystemStructureCommon}Real")}
+    units = {el.get("unit") for el in packed.iter(SSC + "Real")}
     assert {"m", "rad", "N", "N.m"} <= units  # the connectors keep their types and units
     root = ET.parse(ssd).getroot()
     connector = _first(root, "Connector")  # SSP lets a connector leave its type out: we cannot pack that
@@ -880,10 +882,6 @@ def test_the_loops_raw_calls_move_the_fmu_and_raise_with_its_reason(build, api, 
             f.writer(["eta.z"])([1.0])
 
 
-SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
-SSC = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
-
-
 def _first(root, tag: str):
     return next(root.iter(SSD + tag))
 
@@ -976,11 +974,10 @@ def test_the_ssd_reader_names_what_is_wrong_and_reads_a_half_given_transformatio
             read_ssd(tmp_path / f"{name}.ssd")
         assert str(err.value) == f"{tmp_path / name}.ssd: {message}"
     # a LinearTransformation that gives only its factor, or only its offset: the other keeps its default
-    lt = "{http://ssp-standard.org/SSP1/SystemStructureCommon}LinearTransformation"
     for attrib, expected in (({"factor": "3.0"}, (3.0, 0.0)), ({"offset": "0.25"}, (1.0, 0.25))):
         root = ET.fromstring(text)
-        first = next(root.iter("{http://ssp-standard.org/SSP1/SystemStructureDescription}Connection"))
-        ET.SubElement(first, lt, attrib)
+        first = _first(root, "Connection")
+        ET.SubElement(first, SSC + "LinearTransformation", attrib)
         (tmp_path / "lt.ssd").write_bytes(ET.tostring(root))
         con = read_ssd(tmp_path / "lt.ssd").connections[0]
         assert (con.factor, con.offset) == expected
@@ -995,7 +992,7 @@ def test_an_integer_given_for_a_real_parameter_is_written_as_a_real(fmu_dir, tmp
     system = System("ints", [Component("plant", str(fmus["plant"]), {"m": 28, "seed": 4, "noise": False})], [])
     root = ET.parse(write_ssd(system, tmp_path / "s.ssd", variable_types(fmus))).getroot()
     values = {p.get("name"): (p[0].tag.split("}")[1], p[0].get("value"))
-              for p in root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")}
+              for p in root.iter(SSV + "Parameter")}
     assert values == {"m": ("Real", "28.0"), "seed": ("Integer", "4"), "noise": ("Boolean", "false")}
     assert read_ssd(tmp_path / "s.ssd").component("plant").parameters == {"m": 28.0, "seed": 4, "noise": False}
 
@@ -1021,10 +1018,10 @@ def test_the_ssd_writer_declares_each_connector_parameter_and_unit_it_uses(tmp_p
                         "b": [("u", "input", "Real", "N"), ("gain", "parameter", "Real", "N"),
                               ("n", "parameter", "Integer", None), ("on", "parameter", "Boolean", None),
                               ("label", "parameter", "String", None)]}
-    pset = next(root.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}ParameterSet"))
+    pset = next(root.iter(SSV + "ParameterSet"))
     assert pset.get("version") == "1.0"
     values = [(p.get("name"), p[0].tag.split("}")[1], p[0].get("value"))
-              for p in pset.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")]
+              for p in pset.iter(SSV + "Parameter")]
     assert values == [("gain", "Real", "2.0"), ("n", "Integer", "3"), ("on", "Boolean", "true"),
                       ("label", "String", "x")]
     units = {u.get("name"): dict(u[0].attrib) for u in root.iter(SSC + "Unit")}
