@@ -50,18 +50,22 @@ class FmiVersion:
     runtime: str  # the package whose binary bridges FMI and Python
     adapter: str  # our module adapting the variable table to that runtime
     base: str  # the runtime's slave base class, as the adapter module names it
-    platform: str  # folder names under binaries/: Linux, Windows
-    windows: str
+    windows: str  # the folder under binaries/ for Windows
     token: str  # the model description's attribute for the build's identity
     subfolder: str  # where the build goes, under the output folder
+
+    @property
+    def platform(self) -> str:
+        """The folder under binaries/ for Linux, where the adapter looks for the loader shim."""
+        return getattr(importlib.import_module(f"fmus.{self.adapter}"), f"Fmi{self.number}Adapter").BINARIES
 
     @property
     def shim_sources(self) -> list[Path]:
         return [HERE / "loader.c", HERE / f"loader_fmi{self.number}.c"]
 
 
-FMI2 = FmiVersion(2, "pythonfmu", "fmi2", "Fmi2Slave", "linux64", "win64", "guid", "")
-FMI3 = FmiVersion(3, "pythonfmu3", "fmi3", "Fmi3Slave", "x86_64-linux", "x86_64-windows", "instantiationToken",
+FMI2 = FmiVersion(2, "pythonfmu", "fmi2", "Fmi2Slave", "win64", "guid", "")
+FMI3 = FmiVersion(3, "pythonfmu3", "fmi3", "Fmi3Slave", "x86_64-windows", "instantiationToken",
                   "fmi3")
 VERSIONS = {2: FMI2, 3: FMI3}
 

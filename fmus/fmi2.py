@@ -22,6 +22,8 @@ _CLASSES = {"Boolean": Boolean, "Integer": Integer, "Real": Real}
 class Fmi2Adapter:
     """The FMI 2.0 entry points of a :class:`~fmus.table.TableSlave`, by pythonfmu's names."""
 
+    BINARIES = "linux64"  # where the FMU keeps its Linux binary, the loader shim
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(**TableSlave.DEFAULT_EXPERIMENT)

@@ -33,6 +33,9 @@ TIME = "time"
 class Fmi3Adapter:
     """The FMI 3.0 entry points of a :class:`~fmus.table.TableSlave`, by pythonfmu3's names."""
 
+    BINARIES = "x86_64-linux"  # where the FMU keeps its Linux binary, the loader shim
+    EXTRA_REALS = (TIME,)  # its value reference follows the table's
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(**TableSlave.DEFAULT_EXPERIMENT)

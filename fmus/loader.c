@@ -217,4 +217,38 @@ int logging_set(Logging *logging, int on, size_t n, const char *const categories
     return 1;
 }
 
+static __thread Table *expected = NULL;
+
+void table_expect(Table *table) { expected = table; }
+
+/* Called by an instance's Python while the runtime creates it: the base of its table of `n` value
+ * references (the access codes follow the values), kept across a reset; NULL if no table is expected. */
+EXPORT double *auv_cosim_table(size_t n) {
+    Table *t = expected;
+    if (!t) return NULL;
+    if (t->values && t->n != n) table_free(t);
+    if (!t->values) {
+        t->values = calloc(n ? n : 1, sizeof(double) + 1);
+        t->n = t->values ? n : 0;
+    }
+    return t->values;
+}
+
+int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n) {
+    if (!table->values || (n && !vr)) return 0;
+    const unsigned char *access = (const unsigned char *)(table->values + table->n);
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= table->n) return 0;
+        unsigned char code = access[vr[i]];
+        if ((code & KIND_MASK) != kind || (settable && !(code & SETTABLE))) return 0;
+    }
+    return 1;
+}
+
+void table_free(Table *table) {
+    free(table->values);
+    table->values = NULL;
+    table->n = 0;
+}
+
 int escalate(int returned, int logged) { return (logged == 1 || logged == 3) && logged > returned ? logged : returned; }

@@ -32,4 +32,24 @@ void logging_forget(Logging *logging);
 /* the status a call returns: the worse of what the runtime returned and a warning or error it logged */
 int escalate(int returned, int logged);
 
+/* The variable table an instance shares with its Python (fmus/table.py, class Values): one double per
+ * value reference, then one access code per value reference, which Python keeps current: the variable's
+ * kind (bits 0-1: none, Real, Integer, Boolean) and whether the shim may set it itself now (bit 2:
+ * inputs always, parameters until exitInitializationMode). A get or set whose every value reference the
+ * codes allow is answered from the table, without calling Python; any other (a bad reference, a fixed
+ * parameter, a tunable one the model must learn was set) goes to the runtime, which reports or marks it.
+ * Python asks for its table with auv_cosim_table(n) while the runtime creates it (instantiation and
+ * reset); an instance made any other way keeps its values in Python alone. */
+enum { KIND_MASK = 3, REAL = 1, INTEGER = 2, BOOLEAN = 3, SETTABLE = 4 };
+typedef struct {
+    size_t n;
+    double *values; /* n values, followed by n access codes, in one allocation */
+} Table;
+
+/* The table the runtime's next Python instance on this thread takes (NULL: none), around its creation. */
+void table_expect(Table *table);
+/* Whether every one of `vr` is a variable of `kind` (and, for `settable`, may be set by the shim now). */
+int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n);
+void table_free(Table *table);
+
 #endif

@@ -6,7 +6,8 @@
  * status, so a bad value reference, a call in the wrong state or invalid parameters reach the host as
  * fmi2Error (a logged warning as fmi2Warning). pythonfmu always logs to the shim; the shim passes
  * warnings and errors to the host always, other messages when the host enabled debug logging (for
- * the categories it named, if it named any).
+ * the categories it named, if it named any). Gets and sets the instance's shared table allows are
+ * answered here (loader.h, Table).
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -24,6 +25,7 @@ typedef struct {
     fmi2CallbackFunctions wrapped; /* given to pythonfmu, whose logger points back here */
     fmi2Status worst;              /* the worst status logged during the current call */
     Logging logging;               /* what the host asked to be logged */
+    Table table;                   /* shared with the instance's Python */
 } Instance;
 
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -41,8 +43,8 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
 
 #define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
 /* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
-#define FORWARD(name, params, args)                                                  \
-    EXPORT fmi2Status name params {                                                  \
+#define FORWARDING(name, args)                                                       \
+    {                                                                                \
         Instance *in = (Instance *)c;                                                \
         if (!in) return fmi2Error;                                                   \
         RESOLVE(name);                                                               \
@@ -50,6 +52,33 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
         in->worst = fmi2OK;                                                          \
         fmi2Status status = f args;                                                  \
         return (fmi2Status)escalate(status, in->worst);                              \
+    }
+#define FORWARD(name, params, args) EXPORT fmi2Status name params FORWARDING(name, args)
+
+/* a get or set answered from the table where it allows (`value` converts one value), else forwarded */
+#define GET(name, T, kind, value)                                                                \
+    static fmi2Status forward_##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) \
+        FORWARDING(name, (in->inner, vr, n, v))                                                  \
+    EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) {     \
+        Instance *in = (Instance *)c;                                                            \
+        if (!in || (n && !v) || !table_allows(&in->table, kind, 0, vr, n)) return forward_##name(c, vr, n, v); \
+        for (size_t i = 0; i < n; i++) {                                                         \
+            double x = in->table.values[vr[i]];                                                  \
+            v[i] = value;                                                                        \
+        }                                                                                        \
+        return fmi2OK;                                                                           \
+    }
+#define SET(name, T, kind, value)                                                                \
+    static fmi2Status forward_##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T v[]) \
+        FORWARDING(name, (in->inner, vr, n, v))                                                  \
+    EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T v[]) { \
+        Instance *in = (Instance *)c;                                                            \
+        if (!in || (n && !v) || !table_allows(&in->table, kind, 1, vr, n)) return forward_##name(c, vr, n, v); \
+        for (size_t i = 0; i < n; i++) {                                                         \
+            T x = v[i];                                                                          \
+            in->table.values[vr[i]] = value;                                                     \
+        }                                                                                        \
+        return fmi2OK;                                                                           \
     }
 
 /* The folder pythonfmu makes of the resource URI: "%20" read as a space, the first "file://" dropped. */
@@ -88,8 +117,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     in->wrapped.logger = relay;
     in->wrapped.componentEnvironment = in;
     in->logging.on = loggingOn;
+    table_expect(&in->table);
     in->inner = f(instanceName, fmuType, fmuGUID, fmuResourceLocation, &in->wrapped, visible, fmi2True);
+    table_expect(NULL);
     if (!in->inner) {
+        table_free(&in->table);
         free(in);
         return NULL;
     }
@@ -103,6 +135,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     RESOLVE(fmi2FreeInstance);
     if (f) f(in->inner);
     logging_forget(&in->logging);
+    table_free(&in->table);
     free(in);
     instance_freed();
 }
@@ -118,20 +151,25 @@ FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi
 FORWARD(fmi2EnterInitializationMode, (fmi2Component c), (in->inner))
 FORWARD(fmi2ExitInitializationMode, (fmi2Component c), (in->inner))
 FORWARD(fmi2Terminate, (fmi2Component c), (in->inner))
-FORWARD(fmi2Reset, (fmi2Component c), (in->inner))
-FORWARD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (in->inner, vr, n, v))
-FORWARD(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
-        (in->inner, vr, n, v))
-FORWARD(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
-        (in->inner, vr, n, v))
+
+/* the runtime makes the instance's Python anew, which takes the same table */
+static fmi2Status forward_fmi2Reset(fmi2Component c) FORWARDING(fmi2Reset, (in->inner))
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *in = (Instance *)c;
+    if (in) table_expect(&in->table);
+    fmi2Status status = forward_fmi2Reset(c);
+    table_expect(NULL);
+    return status;
+}
+
+GET(fmi2GetReal, fmi2Real, REAL, x)
+GET(fmi2GetInteger, fmi2Integer, INTEGER, (fmi2Integer)x)
+GET(fmi2GetBoolean, fmi2Boolean, BOOLEAN, x != 0.0 ? fmi2True : fmi2False)
 FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
         (in->inner, vr, n, v))
-FORWARD(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
-        (in->inner, vr, n, v))
-FORWARD(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
-        (in->inner, vr, n, v))
-FORWARD(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
-        (in->inner, vr, n, v))
+SET(fmi2SetReal, fmi2Real, REAL, x)
+SET(fmi2SetInteger, fmi2Integer, INTEGER, (double)x)
+SET(fmi2SetBoolean, fmi2Boolean, BOOLEAN, x ? 1.0 : 0.0)
 FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (in->inner, vr, n, v))
 FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))

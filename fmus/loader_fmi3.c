@@ -14,6 +14,8 @@
  *   first (value reference TIME_VR, given at build time), which our FMI 3.0 adapter (fmus/fmi3.py)
  *   takes as the start time, as FMI 2.0's fmi2SetupExperiment gives it.
  * - Its fmi3DoStep never writes eventHandlingNeeded and earlyReturn: the shim sets them to false.
+ *
+ * Gets and sets of scalars the instance's shared table allows are answered here (loader.h, Table).
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -34,6 +36,7 @@ typedef struct {
     fmi3LogMessageCallback log;    /* the host's logger, may be NULL */
     fmi3Status worst;              /* the worst status logged during the current call */
     Logging logging;               /* what the host asked to be logged */
+    Table table;                   /* shared with the instance's Python */
 } Instance;
 
 static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
@@ -45,8 +48,8 @@ static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String cat
 
 #define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
 /* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
-#define FORWARD(name, params, args)                                                  \
-    EXPORT fmi3Status name params {                                                  \
+#define FORWARDING(name, args)                                                       \
+    {                                                                                \
         Instance *in = (Instance *)c;                                                \
         if (!in) return fmi3Error;                                                   \
         RESOLVE(name);                                                               \
@@ -55,6 +58,7 @@ static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String cat
         fmi3Status status = f args;                                                  \
         return (fmi3Status)escalate(status, in->worst);                              \
     }
+#define FORWARD(name, params, args) EXPORT fmi3Status name params FORWARDING(name, args)
 /* answer a call this FMU does not support, saying so */
 #define REFUSE(name, params, why)                                                    \
     EXPORT fmi3Status name params {                                                  \
@@ -85,9 +89,12 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3Str
     in->env = env;
     in->log = logMessage;
     in->logging.on = loggingOn;
+    table_expect(&in->table);
     in->inner = f(instanceName, instantiationToken, resourcePath, visible, fmi3True, eventModeUsed,
                   earlyReturnAllowed, required, nRequired, in, relay, NULL);
+    table_expect(NULL);
     if (!in->inner) {
+        table_free(&in->table);
         free(in);
         return NULL;
     }
@@ -129,6 +136,7 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
     RESOLVE(fmi3FreeInstance);
     if (f) f(in->inner);
     logging_forget(&in->logging);
+    table_free(&in->table);
     free(in);
     instance_freed();
 }
@@ -177,22 +185,56 @@ FORWARD(fmi3ExitInitializationMode, (fmi3Instance c), (in->inner))
 FORWARD(fmi3EnterEventMode, (fmi3Instance c), (in->inner))
 FORWARD(fmi3EnterStepMode, (fmi3Instance c), (in->inner))
 FORWARD(fmi3Terminate, (fmi3Instance c), (in->inner))
-FORWARD(fmi3Reset, (fmi3Instance c), (in->inner))
+
+/* the runtime makes the instance's Python anew, which takes the same table */
+static fmi3Status forward_fmi3Reset(fmi3Instance c) FORWARDING(fmi3Reset, (in->inner))
+EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
+    Instance *in = (Instance *)c;
+    if (in) table_expect(&in->table);
+    fmi3Status status = forward_fmi3Reset(c);
+    table_expect(NULL);
+    return status;
+}
 
 #define VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T v[], size_t nv)
 #define CONST_VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const T v[], size_t nv)
 #define VALUE_ARGS (in->inner, vr, nvr, v, nv)
-FORWARD(fmi3GetFloat64, VALUES(fmi3Float64), VALUE_ARGS)
-FORWARD(fmi3GetInt32, VALUES(fmi3Int32), VALUE_ARGS)
+/* a get or set of scalars answered from the table where it allows (`value` converts one value), else forwarded */
+#define GET(name, T, kind, value)                                                                \
+    static fmi3Status forward_##name VALUES(T) FORWARDING(name, VALUE_ARGS)                      \
+    EXPORT fmi3Status name VALUES(T) {                                                           \
+        Instance *in = (Instance *)c;                                                            \
+        if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 0, vr, nvr))       \
+            return forward_##name(c, vr, nvr, v, nv);                                            \
+        for (size_t i = 0; i < nvr; i++) {                                                       \
+            double x = in->table.values[vr[i]];                                                  \
+            v[i] = value;                                                                        \
+        }                                                                                        \
+        return fmi3OK;                                                                           \
+    }
+#define SET(name, T, kind, value)                                                                \
+    static fmi3Status forward_##name CONST_VALUES(T) FORWARDING(name, VALUE_ARGS)                \
+    EXPORT fmi3Status name CONST_VALUES(T) {                                                     \
+        Instance *in = (Instance *)c;                                                            \
+        if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 1, vr, nvr))       \
+            return forward_##name(c, vr, nvr, v, nv);                                            \
+        for (size_t i = 0; i < nvr; i++) {                                                       \
+            T x = v[i];                                                                          \
+            in->table.values[vr[i]] = value;                                                     \
+        }                                                                                        \
+        return fmi3OK;                                                                           \
+    }
+GET(fmi3GetFloat64, fmi3Float64, REAL, x)
+GET(fmi3GetInt32, fmi3Int32, INTEGER, (fmi3Int32)x)
+GET(fmi3GetBoolean, fmi3Boolean, BOOLEAN, x != 0.0)
+SET(fmi3SetFloat64, fmi3Float64, REAL, x)
+SET(fmi3SetInt32, fmi3Int32, INTEGER, (double)x)
+SET(fmi3SetBoolean, fmi3Boolean, BOOLEAN, x ? 1.0 : 0.0)
 FORWARD(fmi3GetInt64, VALUES(fmi3Int64), VALUE_ARGS)
 FORWARD(fmi3GetUInt64, VALUES(fmi3UInt64), VALUE_ARGS)
-FORWARD(fmi3GetBoolean, VALUES(fmi3Boolean), VALUE_ARGS)
 FORWARD(fmi3GetString, VALUES(fmi3String), VALUE_ARGS)
-FORWARD(fmi3SetFloat64, CONST_VALUES(fmi3Float64), VALUE_ARGS)
-FORWARD(fmi3SetInt32, CONST_VALUES(fmi3Int32), VALUE_ARGS)
 FORWARD(fmi3SetInt64, CONST_VALUES(fmi3Int64), VALUE_ARGS)
 FORWARD(fmi3SetUInt64, CONST_VALUES(fmi3UInt64), VALUE_ARGS)
-FORWARD(fmi3SetBoolean, CONST_VALUES(fmi3Boolean), VALUE_ARGS)
 FORWARD(fmi3SetString, CONST_VALUES(fmi3String), VALUE_ARGS)
 
 #define NO_SUCH_TYPE "this FMU has no variables of this type"

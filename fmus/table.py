@@ -14,13 +14,21 @@ call in the wrong state, a model that cannot go on are logged with status error,
 variable and value at fault, and the call returns what FMI allows (values of NaN, a refused step).
 The loader shim (``fmus/loader.c``) turns a call during which an error was logged into an error
 status for the host.
+
+The values live in one table of doubles shared with the shim (:class:`Values`): the host's gets and
+sets that need no check beyond the variable's kind and the phase are answered there, without Python;
+everything else comes here.
 """
 
 from __future__ import annotations
 
+import _ctypes
+import ctypes
 import math
+import os
 import pickle
 import re
+from collections.abc import MutableMapping
 from dataclasses import dataclass
 from operator import itemgetter
 from xml.etree.ElementTree import Element, SubElement
@@ -92,6 +100,104 @@ def _getter(names):
     return itemgetter(*names) if len(names) > 1 else lambda values: [values[n] for n in names]
 
 
+# the access codes of the shim's table (fmus/loader.h): the kind in bits 0-1, "the shim may set it now" in bit 2
+_KIND_CODES = {"Real": 1, "Integer": 2, "Boolean": 3}
+_SETTABLE = 4
+_CASTS = {"Real": None, "Integer": int, "Boolean": bool}
+
+
+def _shared_table(binary: str | None, n: int) -> int | None:
+    """The address of the table of ``n`` value references that the loader shim ``binary`` made for the instance
+    it is creating, or None: no such binary loaded in this process (RTLD_NOLOAD: never a second copy), or one
+    that is not creating an instance (a build, a test constructing the class)."""
+    noload = getattr(os, "RTLD_NOLOAD", None)
+    if binary is None or noload is None:
+        return None
+    try:
+        library = ctypes.CDLL(binary, mode=noload)
+    except OSError:
+        return None
+    try:
+        claim = library.auv_cosim_table
+        claim.restype, claim.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+        return claim(n)
+    except AttributeError:
+        return None
+    finally:  # the host's handle keeps the binary loaded; ours would keep it after the host unloads it
+        getattr(_ctypes, "dlclose", lambda handle: None)(library._handle)
+
+
+class Values(MutableMapping):
+    """An instance's variable values by name, held as one double per value reference; Integer and Boolean
+    variables read back as int and bool. With ``binary``, the loader shim that is creating the instance,
+    the doubles are the shim's table, which the shim reads and writes for the host where the access codes
+    kept here allow (fmus/loader.h, Table); otherwise this object owns them.
+
+    ``rows``: (name, kind, causality) by value reference."""
+
+    def __init__(self, rows: list[tuple[str, str, str]], binary: str | None = None):
+        n = len(rows)
+        base = _shared_table(binary, n)
+        self.shared = bool(base)
+        if base:
+            self._values = (ctypes.c_double * n).from_address(base)
+            self._access = (ctypes.c_ubyte * n).from_address(base + n * ctypes.sizeof(ctypes.c_double))
+        else:
+            self._values, self._access = (ctypes.c_double * n)(), (ctypes.c_ubyte * n)()
+        self._index = {name: (vr, _CASTS[kind]) for vr, (name, kind, _) in enumerate(rows)}
+        self._rows = rows
+        self._slices: dict[tuple, tuple[int, int] | None] = {}  # names -> the value references they span, if contiguous Reals
+        self.allow_sets(initialised=False)
+
+    def allow_sets(self, initialised: bool) -> None:
+        """Which variables the shim may set itself: inputs, and parameters until ``initialised`` (a tunable one
+        set later comes here, to be marked for the model's next step)."""
+        for vr, (_, kind, causality) in enumerate(self._rows):
+            settable = causality == "input" or (causality == "parameter" and not initialised)
+            self._access[vr] = _KIND_CODES.get(kind, 0) | (_SETTABLE if settable else 0)
+
+    def __getitem__(self, name):
+        vr, cast = self._index[name]
+        return self._values[vr] if cast is None else cast(self._values[vr])
+
+    def __setitem__(self, name, value) -> None:
+        self._values[self._index[name][0]] = value
+
+    def __delitem__(self, name):
+        raise TypeError("an FMU's variables cannot be removed")
+
+    def __iter__(self):
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def _span(self, names) -> tuple[int, int] | None:
+        key = names if type(names) is tuple else tuple(names)
+        try:
+            return self._slices[key]
+        except KeyError:
+            vrs = [self._index[n] for n in key]
+            first = vrs[0][0] if vrs else 0
+            contiguous = bool(vrs) and all(cast is None and vr == first + i for i, (vr, cast) in enumerate(vrs))
+            span = self._slices[key] = (first, first + len(vrs)) if contiguous else None
+            return span
+
+    def read(self, names) -> list:
+        """The values of ``names``, in order."""
+        span = self._span(names)
+        return self._values[span[0]:span[1]] if span else [self[n] for n in names]
+
+    def write(self, names, values) -> None:
+        """Set ``names`` to ``values`` (as many, in order)."""
+        span = self._span(names)
+        if span:
+            self._values[span[0]:span[1]] = values if type(values) in (list, tuple) else list(values)
+        else:
+            for name, value in zip(names, values, strict=True):
+                self[name] = value
+
+
 class CallRefused(Exception):
     """An FMI call that the standard does not allow here (wrong state, bad reference or value)."""
 
@@ -116,14 +222,22 @@ class TableSlave:
     # computes its outputs inside do_step, so masters can step them in any order.)
     DIRECT_FEEDTHROUGH = False
     DEFAULT_EXPERIMENT = dict(start_time=0.0, stop_time=70.0, step_size=0.05)
+    # for the adapters: Real variables after the table (FMI 3.0's time), and the folder under binaries/ of
+    # the FMU's own binary, the loader shim whose table the values are kept in
+    EXTRA_REALS: tuple[str, ...] = ()
+    BINARIES: str | None = None
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = self.DESCRIPTION or None
         self.failure: str | None = None
-        self.phase = "instantiated"  # -> initialization -> stepping -> terminated
         self.start_time = 0.0
-        self.v: dict[str, float | int | bool] = {}
+        resources = getattr(self, "resources", None)
+        binary = (os.path.join(resources, os.pardir, "binaries", self.BINARIES, f"{self.modelName}.so")
+                  if resources and self.BINARIES else None)
+        self.v = Values([(row.name, row.kind, row.causality) for row in self.VARIABLES]
+                        + [(name, "Real", "independent") for name in self.EXTRA_REALS], binary)
+        self.phase = "instantiated"  # -> initialization -> stepping -> terminated
         # value reference -> variable row, per kind (the variables are numbered in table order)
         self._rows = dict(enumerate(self.VARIABLES))
         self._names = {kind: {vr: row.name for vr, row in self._rows.items() if row.kind == kind} for kind in KINDS}
@@ -141,6 +255,15 @@ class TableSlave:
             self.v[row.name] = row.start
             self.declare(vr, row)
 
+    @property
+    def phase(self) -> str:
+        return self._phase
+
+    @phase.setter
+    def phase(self, phase: str) -> None:
+        self._phase = phase
+        self.v.allow_sets(initialised=phase in ("stepping", "terminated"))
+
     # -- what a model implements ---------------------------------------------------------------------
     def initialize(self) -> None:
         """Check the parameters and build the model (called on exitInitializationMode)."""
@@ -150,10 +273,10 @@ class TableSlave:
 
     # -- helpers for models ----------------------------------------------------------------------------
     def get(self, names) -> list:
-        return [self.v[n] for n in names]
+        return self.v.read(names)
 
     def put(self, names, values) -> None:
-        self.v.update(zip(names, map(float, values)))
+        self.v.write(names, values)
 
     def report(self, msg: str, level: str = "ok") -> None:
         """Log ``msg`` for this instance with status ``level`` (ok, warning or error)."""
@@ -279,7 +402,8 @@ class TableSlave:
     # default copies only the variables, which would lose the integrator, observer and RNG states.
     def _get_fmu_state(self):
         try:
-            return pickle.dumps({a: getattr(self, a, None) for a in ("v", "failure", "phase", "retuned") + self.STATE})
+            state = {a: getattr(self, a, None) for a in ("failure", "phase", "retuned") + self.STATE}
+            return pickle.dumps({"v": dict(self.v), **state})
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("getFMUState", err)
             return b""
@@ -291,6 +415,7 @@ class TableSlave:
             restored = pickle.loads(state)
             if not isinstance(restored, dict) or set(restored) != {"v", "failure", "phase", "retuned", *self.STATE}:
                 raise CallRefused("not a state of this FMU")
+            self.v.update(restored.pop("v"))
             for name, value in restored.items():
                 setattr(self, name, value)
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI

@@ -18,7 +18,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.fmu import FmuInstance, _shared_callbacks, _unzip
+from cosim.fmu import FmuError, FmuInstance, _shared_callbacks, _unzip
 from fmus.build import FMI2, FMI3, build, runtime_binaries
 from fmus.sta_controller_fmu import ROUND_OFF, STEP_TOLERANCE
 
@@ -343,3 +343,32 @@ def test_each_fmu_carries_its_documentation_with_every_variable(request, version
         assert "AUV_COSIM_LIBPYTHON" in page
         if name == "StaController":  # the steps it takes, round-off included
             assert f"to {STEP_TOLERANCE:g} of Ts (relative)" in page and f"less than {ROUND_OFF:g} Ts" in page
+
+
+@pytest.mark.parametrize("version", ["fmus", "fmus3"])
+def test_gets_and_sets_a_host_may_make_are_answered_by_the_shim_from_the_python_table(request, version,
+                                                                                     monkeypatch):
+    """The shim's table (fmus/loader.h) is the instance's own: what the host sets there the model steps
+    with, what the model writes the host reads, and no Python runs for either; a call the table does not
+    allow (an output set) still reaches Python and is refused with its reason."""
+    with FmuInstance(request.getfixturevalue(version)["AuvPlant"], "table") as inst:
+        calls, stepped = {"_get": 0, "_set": 0}, []
+        for module in [m for name, m in sys.modules.items() if name.endswith(".fmus.table")]:
+            for method in calls:
+                def counted(self, *args, _method=method, _original=getattr(module.TableSlave, method)):
+                    calls[_method] += 1
+                    return _original(self, *args)
+                monkeypatch.setattr(module.TableSlave, method, counted)
+            monkeypatch.setattr(module.TableSlave, "_step", lambda self, t, h, _step=module.TableSlave._step:
+                                stepped.append(self) or _step(self, t, h))
+        start = inst.get(["eta.z"])[0]
+        inst.set(["tau.Z", "w.N"], [5.0, -0.25])
+        inst.do_step(0.05)
+        eta_z, mass = inst.get(["eta.z", "m"])
+        assert calls == {"_get": 0, "_set": 0}
+        slave = stepped[0]
+        assert slave.v.shared and slave.v["tau.Z"] == 5.0 and slave.v["w.N"] == -0.25
+        assert (slave.v["eta.z"], slave.v["m"]) == (eta_z, mass) and eta_z != start
+        with pytest.raises(FmuError, match="'eta.z' is an output"):
+            inst.set(["eta.z"], [1.0])
+        assert calls == {"_get": 0, "_set": 1}
