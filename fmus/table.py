@@ -30,7 +30,6 @@ import pickle
 import re
 from collections.abc import MutableMapping
 from dataclasses import dataclass
-from operator import itemgetter
 from xml.etree.ElementTree import Element, SubElement
 
 # SI base-unit exponents (and factor) of the unit tokens we use, FMI 2.0 BaseUnit attributes.
@@ -89,15 +88,6 @@ def vector(names, causality: str, units, description: str, starts=None, tunable:
         Variable(n, causality, float(s), u, f"{description} {n.split('.')[-1]}", tunable=tunable)
         for n, u, s in zip(names, units, starts)
     ]
-
-
-RESOLVED = 64  # sets of value references an instance keeps resolved (TableSlave._resolve)
-
-
-def _getter(names):
-    """A function of a dict giving the values of ``names`` as a sequence (``itemgetter`` of one name gives the
-    value itself)."""
-    return itemgetter(*names) if len(names) > 1 else lambda values: [values[n] for n in names]
 
 
 # the access codes of the shim's table (fmus/loader.h): the kind in bits 0-1, "the shim may set it now" in bit 2
@@ -172,24 +162,26 @@ class Values(MutableMapping):
     def __len__(self) -> int:
         return len(self._index)
 
-    def _span(self, names) -> tuple[int, int] | None:
-        key = names if type(names) is tuple else tuple(names)
+    def _span(self, names: tuple) -> tuple[int, int] | None:
+        """The value references ``names`` span, if they are Reals in table order with none between."""
         try:
-            return self._slices[key]
+            return self._slices[names]
         except KeyError:
-            vrs = [self._index[n] for n in key]
+            vrs = [self._index[n] for n in names]
             first = vrs[0][0] if vrs else 0
             contiguous = bool(vrs) and all(cast is None and vr == first + i for i, (vr, cast) in enumerate(vrs))
-            span = self._slices[key] = (first, first + len(vrs)) if contiguous else None
+            span = self._slices[names] = (first, first + len(vrs)) if contiguous else None
             return span
 
     def read(self, names) -> list:
         """The values of ``names``, in order."""
+        names = names if type(names) is tuple else tuple(names)
         span = self._span(names)
         return self._values[span[0]:span[1]] if span else [self[n] for n in names]
 
     def write(self, names, values) -> None:
         """Set ``names`` to ``values`` (as many, in order)."""
+        names = names if type(names) is tuple else tuple(names)
         span = self._span(names)
         if span:
             self._values[span[0]:span[1]] = values if type(values) in (list, tuple) else list(values)
@@ -249,8 +241,6 @@ class TableSlave:
                                or self._rows[vr].tunable} for kind, names in self._names.items()}
         self._tunable = {row.name for row in self.VARIABLES if row.tunable}
         self.retuned: set[str] = set()  # tunable parameters set since the last step
-        # (table, value references) -> what _resolve found: a host gets and sets the same references every step
-        self._resolved: dict[tuple, tuple] = {}
         for vr, row in self._rows.items():
             self.v[row.name] = row.start
             self.declare(vr, row)
@@ -359,23 +349,10 @@ class TableSlave:
             raise CallRefused(f"parameter '{row.name}' is fixed: it can only be set before exitInitializationMode "
                               f"(the instance is in {self.phase})") from None
 
-    def _resolve(self, table: dict, kind: str, vrs) -> tuple:
-        """(names, a function of ``self.v`` giving their values, the tunable ones among them) for ``vrs`` in
-        ``table``, looked up once per table and set of references (:meth:`_lookup` says why not); at most
-        ``RESOLVED`` sets are kept, for a host that asks ever new ones."""
-        key = (id(table), tuple(vrs))
-        resolved = self._resolved.get(key)
-        if resolved is None:
-            names = self._lookup(table, kind, vrs)
-            if len(self._resolved) >= RESOLVED:
-                self._resolved.clear()
-            resolved = self._resolved[key] = (names, _getter(names), self._tunable.intersection(names))
-        return resolved
-
     def _get(self, call: str, kind: str, vrs, cast, missing) -> list:
         # the binaries read back exactly len(vrs) items: on failure they are `missing`
         try:
-            return list(map(cast, self._resolve(self._names[kind], kind, vrs)[1](self.v)))
+            return [cast(self.v[name]) for name in self._lookup(self._names[kind], kind, vrs)]
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse(call, err)
             return [missing] * len(vrs)
@@ -384,12 +361,12 @@ class TableSlave:
         # values arrive from the binaries already typed (C doubles, ints, booleans)
         try:
             initialised = self.phase in ("stepping", "terminated")
-            names, _, tuned = self._resolve((self._inputs if initialised else self._settable)[kind], kind, vrs)
+            names = self._lookup((self._inputs if initialised else self._settable)[kind], kind, vrs)
             if len(values) != len(names):
                 raise CallRefused(f"{len(names)} value references but {len(values)} values")
             self.v.update(zip(names, values))
-            if initialised and tuned:
-                self.retuned.update(tuned)
+            if initialised:
+                self.retuned.update(self._tunable.intersection(names))
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse(call, err)
 

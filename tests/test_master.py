@@ -754,29 +754,21 @@ def test_every_call_of_the_driver_is_named_when_it_fails(build, api, request):
 
 
 @VERSIONS
-def test_references_resolved_once_follow_the_phase_and_stay_right_past_the_sets_kept(build, api, request):
-    """Our FMUs resolve each set of value references once (fmus/table.py): resolved while parameters may be set,
-    a set is refused once they are fixed; more sets than are kept still read what one read of all gives."""
+def test_what_the_shim_may_set_follows_the_phase_and_any_set_of_references_reads_right(build, api, request):
+    """The shim's table (fmus/table.py, Values) lets it set a parameter before initialisation and refuses the
+    same reference after it; any sets of outputs read what one read of all gives."""
     from cosim.fmu import FmuError, FmuInstance
-    from fmus.table import RESOLVED
 
     with FmuInstance(request.getfixturevalue(build)["AuvPlant"], "resolved", {"m": 12.5, "noise": False}) as f:
+        assert f.get(["m"]).tolist() == [12.5]
         with pytest.raises(FmuError, match="parameter 'm' is fixed"):
-            f.set_parameters({"m": 13.0})  # the same reference, resolved before the initialisation
+            f.set_parameters({"m": 13.0})
         f.do_step(0.05, time=0.0)
         outputs = f.names("output")
         every = dict(zip(outputs, f.get(outputs)))
-        sets = [outputs[i:i + k] for k in (1, 2) for i in range(len(outputs) - k)]
-        assert len({tuple(s) for s in sets}) > RESOLVED
-        for names in sets + sets[:4]:
+        for names in [outputs[i:i + k] for k in (1, 2, 5) for i in range(len(outputs) - k)]:
             assert f.get(names).tolist() == [every[n] for n in names]
-    from fmus.auv_plant_fmu import AuvPlant
-    from fmus.fmi2 import Fmi2Adapter, Fmi2Slave
-
-    slave = type("AuvPlant", (Fmi2Adapter, AuvPlant, Fmi2Slave), {})(instance_name="in_process")
-    for vr in range(2 * RESOLVED):
-        slave.get_real([vr, vr + 1])
-    assert 0 < len(slave._resolved) <= RESOLVED  # kept within bounds
+        assert f.get(outputs[::-1]).tolist() == [every[n] for n in outputs[::-1]]
 
 
 @VERSIONS
