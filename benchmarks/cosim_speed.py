@@ -8,7 +8,8 @@ one Python loop with no FMI (the FMU classes themselves, constructed in this pro
 system in libcosim (FMI 2.0 only: libcosim has no FMI 3.0); the time per communication step split
 into FMI calls, plant, controller, the sources and master bookkeeping; where each microsecond of a
 step goes, per component and FMI call, from one run that times every layer (the master's driver,
-the ctypes call into the loader shim, pythonfmu's binary, our shell's entry point, the model step's
+the ctypes call into the loader shim, the binary behind it (pythonfmu's for a doStep; for a get or set
+the shim's copy from the table it shares with the model), our shell's entry point, the model step's
 copies of its inputs and outputs, the model); the time to load and instantiate the FMUs; ours against
 libcosim with loading included, each run in a fresh process (FMI 2.0); and the cost of one plant RHS
 evaluation, one plant step and one controller sample outside any FMU.
@@ -260,7 +261,7 @@ def profiled_run(system) -> dict:
             measured = outside[f"{kind}.{name}"] * us - inner
             driver, shim = probe["driver"][name][kind] * 1e6, probe["ctypes + shim"] * 1e6
             rows[kind] = {"call": measured, "driver": driver, "ctypes + shim": shim,
-                          "pythonfmu binary": measured - driver - shim - entry,
+                          "binary": measured - driver - shim - entry,
                           "our shell": entry - model - copy, "copy in/out": copy, "model": model}
         profile["calls"][name] = rows
     calls = sum(v for k, v in outside.items() if "." in k)
@@ -276,7 +277,7 @@ def spread(values, scale=1.0, fmt="{:.3f}"):
     return f"{fmt.format(min(values) * scale)}..{fmt.format(max(values) * scale)}"
 
 
-LAYERS = ("driver", "ctypes + shim", "pythonfmu binary", "our shell", "copy in/out", "model")
+LAYERS = ("driver", "ctypes + shim", "binary", "our shell", "copy in/out", "model")
 
 
 def print_profile(profile: dict) -> None:
@@ -359,7 +360,8 @@ def main() -> None:
     ll = [t["loop"] for t in theirs]
     if ll:
         print(f"  the same SSP system in libcosim: {median(ll):.3f} s (spread {spread(ll)} s); "
-              f"ours / libcosim = {median(loop) / median(ll):.2f}")
+              f"ours / libcosim = {median(loop) / median(ll):.2f}; a master that cost nothing beyond the models "
+              f"(the loop above, no FMI) would reach direct / libcosim = {median(dl) / median(ll):.2f}")
     us = 1e6 / steps
     names = ["controller", "plant", "trajectory", "disturbance"]
     model = {n: median([d[f"step.{n}"] for d in direct_split]) for n in names}

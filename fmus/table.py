@@ -114,7 +114,7 @@ def _shared_table(binary: str | None, n: int) -> int | None:
     except AttributeError:
         return None
     finally:  # the host's handle keeps the binary loaded; ours would keep it after the host unloads it
-        getattr(_ctypes, "dlclose", lambda handle: None)(library._handle)
+        _ctypes.dlclose(library._handle)
 
 
 class Values(MutableMapping):
@@ -144,7 +144,7 @@ class Values(MutableMapping):
         set later comes here, to be marked for the model's next step)."""
         for vr, (_, kind, causality) in enumerate(self._rows):
             settable = causality == "input" or (causality == "parameter" and not initialised)
-            self._access[vr] = _KIND_CODES.get(kind, 0) | (_SETTABLE if settable else 0)
+            self._access[vr] = _KIND_CODES[kind] | (_SETTABLE if settable else 0)
 
     def __getitem__(self, name):
         vr, cast = self._index[name]

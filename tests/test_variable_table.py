@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import zipfile
+from pathlib import Path
 
 import pytest
 
+from cosim.fmu import FmuInstance
 from fmus.table import Values
 
 ROWS = [("a", "Real", "input"), ("b", "Real", "input"), ("c", "Real", "output"), ("n", "Integer", "parameter"),
@@ -41,13 +44,20 @@ def test_values_refuse_what_a_model_may_not_do():
         v["nope"] = 1.0
     with pytest.raises(KeyError):
         v.read(["a", "nope"])
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="an FMU's variables cannot be removed"):
         del v["a"]
     with pytest.raises(ValueError):
         v.write(["a", "b"], [1.0])  # a contiguous span
     with pytest.raises(ValueError):
         v.write(["b", "a"], [1.0, 2.0, 3.0])  # and not
     assert len(v) == len(ROWS) and list(v) == [name for name, _, _ in ROWS]
+
+
+def test_contiguous_reals_are_one_slice_of_the_table_and_anything_else_goes_name_by_name():
+    v = Values(ROWS)
+    assert [v._span(names) for names in (("a",), ("a", "b", "c"), ("b", "c"), ("k", "time"))] == \
+        [(0, 1), (0, 3), (1, 3), (5, 7)]
+    assert [v._span(names) for names in (("b", "a"), ("a", "c"), ("c", "n"), ("n",), ("on",), ())] == [None] * 6
 
 
 def test_the_access_codes_give_the_kind_and_what_the_shim_may_set_in_each_phase():
@@ -59,8 +69,22 @@ def test_the_access_codes_give_the_kind_and_what_the_shim_may_set_in_each_phase(
     assert codes(v) == [5, 5, 1, 6, 7, 5, 1]
 
 
-def test_without_the_shim_creating_the_instance_the_values_are_python_s_own(tmp_path):
+def mapped(path) -> bool:
+    return any(line.endswith(str(path)) for line in Path("/proc/self/maps").read_text().splitlines())
+
+
+def test_without_the_shim_creating_the_instance_the_values_are_python_s_own(fmus, tmp_path):
     assert not Values(ROWS).shared
     assert not Values(ROWS, str(tmp_path / "absent.so")).shared
-    libm = ctypes.util.find_library("m")
-    assert not Values(ROWS, libm).shared  # loaded, but no shim: no table to take
+    assert not Values(ROWS, ctypes.util.find_library("m")).shared  # loaded, but no shim: no table to take
+    with zipfile.ZipFile(fmus["Disturbance"]) as fmu:
+        shim = Path(fmu.extract("binaries/linux64/Disturbance.so", tmp_path))
+    assert not Values(ROWS, str(shim)).shared and not mapped(shim)  # a shim not loaded is never loaded
+
+
+def test_an_instance_leaves_its_fmu_s_binary_to_the_host_to_unload(fmus):
+    with FmuInstance(fmus["Disturbance"], "unloaded") as inst:
+        inst.do_step(0.05)
+        shim = next(Path(inst._dir).rglob("Disturbance.so"))
+        assert mapped(shim)
+    assert not mapped(shim)
