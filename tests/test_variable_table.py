@@ -44,7 +44,7 @@ def test_values_refuse_what_a_model_may_not_do():
         v["nope"] = 1.0
     with pytest.raises(KeyError):
         v.read(["a", "nope"])
-    with pytest.raises(TypeError, match="an FMU's variables cannot be removed"):
+    with pytest.raises(TypeError, match="^an FMU's variables cannot be removed$"):
         del v["a"]
     with pytest.raises(ValueError):
         v.write(["a", "b"], [1.0])  # a contiguous span
