@@ -8,8 +8,9 @@ one Python loop with no FMI (the FMU classes themselves, constructed in this pro
 system in libcosim (FMI 2.0 only: libcosim has no FMI 3.0); the time per communication step split
 into FMI calls, plant, controller, the sources and master bookkeeping; where each microsecond of a
 step goes, per component and FMI call, from one run that times every layer (the master's driver,
-the ctypes call into the loader shim, the binary behind it (pythonfmu's for a doStep; for a get or set
-the shim's copy from the table it shares with the model), our shell's entry point, the model step's
+the ctypes call into the loader shim, the shim's own work behind it (its copy from the table it shares
+with the model for a get or set, its call into the model's Python for a doStep: what pythonfmu's binary
+did before), our shell's entry point, the model step's
 copies of its inputs and outputs, the model); the time to load and instantiate the FMUs; ours against
 libcosim with loading included, each run in a fresh process (FMI 2.0); and the cost of one plant RHS
 evaluation, one plant step and one controller sample outside any FMU.
@@ -109,7 +110,8 @@ def model_costs(repeat: int) -> dict:
 
 
 # -- where each microsecond of a step goes: timers in the master and inside each FMU's Python ----------
-ENTRY_POINTS = {"doStep": "do_step", "getReal": ("get_real", "get_float64"), "setReal": ("set_real", "set_float64")}
+# the Python each call enters: the shim steps the model through _shim_step, the runtimes call get/set by name
+ENTRY_POINTS = {"doStep": "_shim_step", "getReal": ("get_real", "get_float64"), "setReal": ("set_real", "set_float64")}
 
 
 def _timer(function, key: str, spent: dict):
@@ -217,12 +219,13 @@ def profiled_run(system) -> dict:
         setattr(cls, method, _timer(vars(cls)[method], key, inside))
 
     for name, (adapter, model) in _bundle_classes(system).items():
+        table = next(c for c in model.__mro__ if c.__name__ == "TableSlave")
         for kind, methods in ENTRY_POINTS.items():
             for method in (methods,) if isinstance(methods, str) else methods:
-                if method in vars(adapter):
-                    patch(adapter, method, f"{kind}.{name}")
+                for cls in (adapter, table):
+                    if method in vars(cls):
+                        patch(cls, method, f"{kind}.{name}")
         patch(model, "step", f"model.{name}")
-        table = next(c for c in model.__mro__ if c.__name__ == "TableSlave")
         patch(table, "get", f"copy in.{name}")
         patch(table, "put", f"copy out.{name}")
     try:

@@ -63,11 +63,14 @@ class Fmi3Adapter:
         self._start(start_time, "enterInitializationMode")
         self.v[TIME] = self.start_time
 
-    def do_step(self, current_time, step_size):
-        if self._step(current_time, step_size):
+    def _step(self, current_time, step_size) -> bool:
+        if super()._step(current_time, step_size):
             self.v[TIME] = current_time + step_size
-            return Fmi3StepResult(status=Fmi3Status.ok)
-        return Fmi3StepResult(status=Fmi3Status.error)
+            return True
+        return False
+
+    def do_step(self, current_time, step_size):
+        return Fmi3StepResult(status=Fmi3Status.ok if self._step(current_time, step_size) else Fmi3Status.error)
 
     def get_float64(self, vrs):
         return self._get("getFloat64", "Real", vrs, float, math.nan)

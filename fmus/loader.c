@@ -140,9 +140,12 @@ static int start_python(void) {
     return 1;
 }
 
+static void resolve_python(void);
+
 int load(void) {
     if (real) return 1;
     if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized") && !start_python()) return 0;
+    resolve_python();
     Dl_info self;
     if (!dladdr((void *)&load, &self) || !self.dli_fname) {
         snprintf(problem, sizeof problem, "cannot locate the FMU's own binary");
@@ -222,8 +225,9 @@ static __thread Table *expected = NULL;
 void table_expect(Table *table) { expected = table; }
 
 /* Called by an instance's Python while the runtime creates it: the base of its table of `n` value
- * references (the access codes follow the values), kept across a reset; NULL if no table is expected. */
-EXPORT double *auv_cosim_table(size_t n) {
+ * references (the access codes follow the values), kept across a reset, and the function that steps it;
+ * NULL if no table is expected. */
+EXPORT double *auv_cosim_table(size_t n, void *step) {
     Table *t = expected;
     if (!t) return NULL;
     if (t->values && t->n != n) table_free(t);
@@ -231,7 +235,51 @@ EXPORT double *auv_cosim_table(size_t n) {
         t->values = calloc(n ? n : 1, sizeof(double) + 1);
         t->n = t->values ? n : 0;
     }
+    t->step = t->values ? step : NULL;
     return t->values;
+}
+
+/* The Python functions table_step calls (all in the stable ABI), from the global scope where the runtime's
+ * binary finds them too; resolved by load(). */
+static struct {
+    int ready;
+    int (*ensure)(void);
+    void (*release)(int);
+    void *(*from_double)(double);
+    void *(*call)(void *callable, ...);
+    long (*as_long)(void *);
+    void (*decref)(void *);
+    void *(*occurred)(void);
+    void (*print)(void);
+} py;
+
+static void resolve_python(void) {
+    if (py.ready) return;
+    py.ensure = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    py.release = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    py.from_double = (void *(*)(double))dlsym(RTLD_DEFAULT, "PyFloat_FromDouble");
+    py.call = (void *(*)(void *, ...))dlsym(RTLD_DEFAULT, "PyObject_CallFunctionObjArgs");
+    py.as_long = (long (*)(void *))dlsym(RTLD_DEFAULT, "PyLong_AsLong");
+    py.decref = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_DecRef");
+    py.occurred = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyErr_Occurred");
+    py.print = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Print");
+    py.ready = py.ensure && py.release && py.from_double && py.call && py.as_long && py.decref && py.occurred &&
+               py.print;
+}
+
+int table_step(const Table *table, double t, double h) {
+    if (!table->step || !py.ready) return STEP_UNAVAILABLE;
+    int gil = py.ensure();
+    void *time = py.from_double(t), *size = py.from_double(h);
+    void *result = time && size ? py.call(table->step, time, size, NULL) : NULL;
+    long outcome = result ? py.as_long(result) : STEP_RAISED;
+    if (result) py.decref(result);
+    if (time) py.decref(time);
+    if (size) py.decref(size);
+    if (py.occurred()) py.print(); /* nothing may cross FMI: the host reads the traceback on stderr */
+    if (outcome < STEP_DONE || outcome > STEP_REFUSED) outcome = STEP_RAISED;
+    py.release(gil);
+    return (int)outcome;
 }
 
 int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n) {
@@ -249,6 +297,7 @@ void table_free(Table *table) {
     free(table->values);
     table->values = NULL;
     table->n = 0;
+    table->step = NULL;
 }
 
 int escalate(int returned, int logged) { return (logged == 1 || logged == 3) && logged > returned ? logged : returned; }

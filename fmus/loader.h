@@ -38,12 +38,14 @@ int escalate(int returned, int logged);
  * inputs always, parameters until exitInitializationMode). A get or set whose every value reference the
  * codes allow is answered from the table, without calling Python; any other (a bad reference, a fixed
  * parameter, a tunable one the model must learn was set) goes to the runtime, which reports or marks it.
- * Python asks for its table with auv_cosim_table(n) while the runtime creates it (instantiation and
- * reset); an instance made any other way keeps its values in Python alone. */
+ * Python asks for its table with auv_cosim_table(n, step) while the runtime creates it (instantiation and
+ * reset), and gives with it the function the shim steps it by; an instance made any other way keeps its
+ * values in Python alone. */
 enum { KIND_MASK = 3, REAL = 1, INTEGER = 2, BOOLEAN = 3, SETTABLE = 4 };
 typedef struct {
     size_t n;
     double *values; /* n values, followed by n access codes, in one allocation */
+    void *step;     /* the Python callable (t, h) -> outcome of a doStep; Python holds the reference */
 } Table;
 
 /* The table the runtime's next Python instance on this thread takes (NULL: none), around its creation. */
@@ -51,5 +53,10 @@ void table_expect(Table *table);
 /* Whether every one of `vr` is a variable of `kind` (and, for `settable`, may be set by the shim now). */
 int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n);
 void table_free(Table *table);
+/* A doStep made by calling the instance's Python directly, past the runtime: STEP_DONE, STEP_LOGGED (done, and
+ * messages wait in the runtime's queue), STEP_REFUSED (refused or failed, the reason among those messages),
+ * STEP_RAISED (the Python raised, printed on stderr); or STEP_UNAVAILABLE, when the call is the runtime's. */
+enum { STEP_UNAVAILABLE = -1, STEP_DONE = 0, STEP_LOGGED = 1, STEP_REFUSED = 2, STEP_RAISED = 3 };
+int table_step(const Table *table, double t, double h);
 
 #endif

@@ -7,7 +7,8 @@
  * fmi2Error (a logged warning as fmi2Warning). pythonfmu always logs to the shim; the shim passes
  * warnings and errors to the host always, other messages when the host enabled debug logging (for
  * the categories it named, if it named any). Gets and sets the instance's shared table allows are
- * answered here (loader.h, Table).
+ * answered here, and doSteps call the instance's Python directly (loader.h, Table); the shim then keeps
+ * what fmi2GetRealStatus and fmi2GetBooleanStatus report of the last step, as pythonfmu would.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -26,6 +27,9 @@ typedef struct {
     fmi2Status worst;              /* the worst status logged during the current call */
     Logging logging;               /* what the host asked to be logged */
     Table table;                   /* shared with the instance's Python */
+    int stepped;                   /* a doStep was made past the runtime: the status below is the shim's */
+    fmi2Real last_successful;      /* fmi2LastSuccessfulTime */
+    fmi2Boolean terminated;        /* fmi2Terminated: a step was refused */
 } Instance;
 
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -186,10 +190,50 @@ FORWARD(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference 
         const fmi2Integer order[], const fmi2Real v[]), (in->inner, vr, n, order, v))
 FORWARD(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n,
         const fmi2Integer order[], fmi2Real v[]), (in->inner, vr, n, order, v))
-FORWARD(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet), (in->inner, t, h, noSet))
+
+/* Messages the model logged during a call the shim answered: the runtime passes them on (through relay) at
+ * the end of any call of its own, here a get of nothing. */
+static void deliver(Instance *in) {
+    RESOLVE(fmi2GetReal);
+    const fmi2ValueReference none = 0;
+    fmi2Real value = 0.0;
+    if (f) f(in->inner, &none, 0, &value);
+}
+
+static fmi2Status forward_fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet)
+    FORWARDING(fmi2DoStep, (in->inner, t, h, noSet))
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet) {
+    Instance *in = (Instance *)c;
+    int outcome = in ? table_step(&in->table, t, h) : STEP_UNAVAILABLE;
+    if (outcome == STEP_UNAVAILABLE) return forward_fmi2DoStep(c, t, h, noSet);
+    in->worst = fmi2OK;
+    if (outcome != STEP_DONE) deliver(in);
+    if (outcome == STEP_RAISED)
+        relay(in, "", fmi2Error, "logStatusError", "doStep: the model's Python raised (its traceback is on stderr)");
+    in->stepped = 1;
+    int done = outcome == STEP_DONE || outcome == STEP_LOGGED;
+    in->last_successful = done ? t + h : t;
+    if (!done) in->terminated = fmi2True; /* as pythonfmu's binary: a step not done asks the host to stop */
+    return (fmi2Status)escalate(done ? fmi2OK : fmi2Discard, in->worst);
+}
+
 FORWARD(fmi2CancelStep, (fmi2Component c), (in->inner))
 FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (in->inner, k, v))
-FORWARD(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (in->inner, k, v))
+static fmi2Status forward_fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+    FORWARDING(fmi2GetRealStatus, (in->inner, k, v))
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    Instance *in = (Instance *)c;
+    if (!in || !in->stepped || k != fmi2LastSuccessfulTime || !v) return forward_fmi2GetRealStatus(c, k, v);
+    *v = in->last_successful;
+    return fmi2OK;
+}
 FORWARD(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (in->inner, k, v))
-FORWARD(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (in->inner, k, v))
+static fmi2Status forward_fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
+    FORWARDING(fmi2GetBooleanStatus, (in->inner, k, v))
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    Instance *in = (Instance *)c;
+    if (!in || !in->stepped || k != fmi2Terminated || !v) return forward_fmi2GetBooleanStatus(c, k, v);
+    *v = in->terminated;
+    return fmi2OK;
+}
 FORWARD(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (in->inner, k, v))

@@ -15,7 +15,8 @@
  *   takes as the start time, as FMI 2.0's fmi2SetupExperiment gives it.
  * - Its fmi3DoStep never writes eventHandlingNeeded and earlyReturn: the shim sets them to false.
  *
- * Gets and sets of scalars the instance's shared table allows are answered here (loader.h, Table).
+ * Gets and sets of scalars the instance's shared table allows are answered here, and doSteps call the
+ * instance's Python directly (loader.h, Table).
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -163,17 +164,37 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
     return (fmi3Status)escalate(entered > status ? entered : status, in->worst);
 }
 
+/* Messages the model logged during a call the shim answered: the runtime passes them on (through relay) at
+ * the end of any call of its own, here a get of nothing. */
+static void deliver(Instance *in) {
+    RESOLVE(fmi3GetFloat64);
+    const fmi3ValueReference none = 0;
+    fmi3Float64 value = 0.0;
+    if (f) f(in->inner, &none, 0, &value, 0);
+}
+
 EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
                              fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                              fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
-    RESOLVE(fmi3DoStep);
-    if (!f) return fmi3Error;
     fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
     fmi3Float64 reached = t;
+    fmi3Status status;
     in->worst = fmi3OK;
-    fmi3Status status = f(in->inner, t, h, noSetPrior, &event, &terminate, &early, &reached);
+    int outcome = table_step(&in->table, t, h);
+    if (outcome == STEP_UNAVAILABLE) {
+        RESOLVE(fmi3DoStep);
+        if (!f) return fmi3Error;
+        status = f(in->inner, t, h, noSetPrior, &event, &terminate, &early, &reached);
+    } else { /* as pythonfmu3's binary reports a step of our adapter's */
+        if (outcome != STEP_DONE) deliver(in);
+        if (outcome == STEP_RAISED) relay(in, fmi3Error, "logStatusError",
+                                          "doStep: the model's Python raised (its traceback is on stderr)");
+        int done = outcome == STEP_DONE || outcome == STEP_LOGGED;
+        status = done ? fmi3OK : fmi3Error;
+        reached = done ? t + h : t;
+    }
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False; /* no event mode */
     if (earlyReturn) *earlyReturn = fmi3False;                 /* never returns early */
     if (terminateSimulation) *terminateSimulation = terminate;

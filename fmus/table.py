@@ -96,10 +96,11 @@ _SETTABLE = 4
 _CASTS = {"Real": None, "Integer": int, "Boolean": bool}
 
 
-def _shared_table(binary: str | None, n: int) -> int | None:
+def _shared_table(binary: str | None, n: int, step) -> int | None:
     """The address of the table of ``n`` value references that the loader shim ``binary`` made for the instance
-    it is creating, or None: no such binary loaded in this process (RTLD_NOLOAD: never a second copy), or one
-    that is not creating an instance (a build, a test constructing the class)."""
+    it is creating, which it steps by calling ``step(t, h)``; or None: no such binary loaded in this process
+    (RTLD_NOLOAD: never a second copy), or one that is not creating an instance (a build, a test constructing
+    the class)."""
     noload = getattr(os, "RTLD_NOLOAD", None)
     if binary is None or noload is None:
         return None
@@ -109,8 +110,8 @@ def _shared_table(binary: str | None, n: int) -> int | None:
         return None
     try:
         claim = library.auv_cosim_table
-        claim.restype, claim.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
-        return claim(n)
+        claim.restype, claim.argtypes = ctypes.c_void_p, [ctypes.c_size_t, ctypes.py_object]
+        return claim(n, step)
     except AttributeError:
         return None
     finally:  # the host's handle keeps the binary loaded; ours would keep it after the host unloads it
@@ -123,11 +124,13 @@ class Values(MutableMapping):
     the doubles are the shim's table, which the shim reads and writes for the host where the access codes
     kept here allow (fmus/loader.h, Table); otherwise this object owns them.
 
-    ``rows``: (name, kind, causality) by value reference."""
+    ``rows``: (name, kind, causality) by value reference; ``step``: what the shim calls for a doStep (kept here,
+    where the shim's borrowed reference needs it to live)."""
 
-    def __init__(self, rows: list[tuple[str, str, str]], binary: str | None = None):
+    def __init__(self, rows: list[tuple[str, str, str]], binary: str | None = None, step=None):
         n = len(rows)
-        base = _shared_table(binary, n)
+        self._step = step
+        base = _shared_table(binary, n, step)
         self.shared = bool(base)
         if base:
             self._values = (ctypes.c_double * n).from_address(base)
@@ -228,7 +231,7 @@ class TableSlave:
         binary = (os.path.join(resources, os.pardir, "binaries", self.BINARIES, f"{self.modelName}.so")
                   if resources and self.BINARIES else None)
         self.v = Values([(row.name, row.kind, row.causality) for row in self.VARIABLES]
-                        + [(name, "Real", "independent") for name in self.EXTRA_REALS], binary)
+                        + [(name, "Real", "independent") for name in self.EXTRA_REALS], binary, self._shim_step)
         self.phase = "instantiated"  # -> initialization -> stepping -> terminated
         # value reference -> variable row, per kind (the variables are numbered in table order)
         self._rows = dict(enumerate(self.VARIABLES))
@@ -328,6 +331,14 @@ class TableSlave:
             self.failure = f"doStep at t = {current_time:.4f} s: {err}"
             self._refuse(f"doStep at t = {current_time:.4f} s", err)
         return False
+
+    def _shim_step(self, current_time, step_size) -> int:
+        """A doStep as the loader shim makes it, past the runtime (fmus/loader.h, table_step): 0 done, 1 done with
+        messages in the runtime's queue (``log_queue``, both runtimes'), which the shim has it pass on, 2 refused
+        or failed."""
+        if self._step(current_time, step_size):
+            return 1 if self.log_queue else 0
+        return 2
 
     def terminate(self):
         self.phase = "terminated"

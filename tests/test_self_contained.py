@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2Terminated
+from fmpy.fmi3 import FMU3Slave
 
 from cosim.fmu import FmuError, FmuInstance, _shared_callbacks, _unzip
 from fmus.build import FMI2, FMI3, build, runtime_binaries
@@ -349,26 +350,69 @@ def test_each_fmu_carries_its_documentation_with_every_variable(request, version
 def test_gets_and_sets_a_host_may_make_are_answered_by_the_shim_from_the_python_table(request, version,
                                                                                      monkeypatch):
     """The shim's table (fmus/loader.h) is the instance's own: what the host sets there the model steps
-    with, what the model writes the host reads, and no Python runs for either; a call the table does not
-    allow (an output set) still reaches Python and is refused with its reason."""
+    with, what the model writes the host reads, and no Python runs for either; the shim steps the model
+    itself; a call the table does not allow (an output set) still reaches Python and is refused with its
+    reason."""
     with FmuInstance(request.getfixturevalue(version)["AuvPlant"], "table") as inst:
-        calls, stepped = {"_get": 0, "_set": 0}, []
-        for module in [m for name, m in sys.modules.items() if name.endswith(".fmus.table")]:
-            for method in calls:
-                def counted(self, *args, _method=method, _original=getattr(module.TableSlave, method)):
-                    calls[_method] += 1
-                    return _original(self, *args)
-                monkeypatch.setattr(module.TableSlave, method, counted)
-            monkeypatch.setattr(module.TableSlave, "_step", lambda self, t, h, _step=module.TableSlave._step:
-                                stepped.append(self) or _step(self, t, h))
+        calls, stepped = {"_get": 0, "_set": 0, "do_step": 0}, []  # do_step: what the runtime's binary calls
+
+        def count(cls, method):
+            def counted(self, *args, _original=getattr(cls, method)):
+                calls[method] += 1
+                return _original(self, *args)
+            monkeypatch.setattr(cls, method, counted)
+
+        for name, module in [(n, m) for n, m in sys.modules.items() if re.search(r"\.fmus\.(table|fmi2|fmi3)$", n)]:
+            if name.endswith(".table"):
+                count(module.TableSlave, "_get")
+                count(module.TableSlave, "_set")
+                monkeypatch.setattr(module.TableSlave, "_step", lambda self, t, h, _step=module.TableSlave._step:
+                                    stepped.append(self) or _step(self, t, h))
+            else:
+                count(getattr(module, f"Fmi{name[-1]}Adapter"), "do_step")
         start = inst.get(["eta.z"])[0]
         inst.set(["tau.Z", "w.N"], [5.0, -0.25])
         inst.do_step(0.05)
         eta_z, mass = inst.get(["eta.z", "m"])
-        assert calls == {"_get": 0, "_set": 0}
+        assert calls == {"_get": 0, "_set": 0, "do_step": 0} and len(stepped) == 1  # the shim stepped it
         slave = stepped[0]
         assert slave.v.shared and slave.v["tau.Z"] == 5.0 and slave.v["w.N"] == -0.25
         assert (slave.v["eta.z"], slave.v["m"]) == (eta_z, mass) and eta_z != start
         with pytest.raises(FmuError, match="'eta.z' is an output"):
             inst.set(["eta.z"], [1.0])
-        assert calls == {"_get": 0, "_set": 1}
+        assert calls == {"_get": 0, "_set": 1, "do_step": 0}
+
+
+def test_a_step_the_shim_makes_reports_its_outcome_as_the_runtime_s_binary_does(fmus, fmus3):
+    """FMI 2.0: fmi2LastSuccessfulTime and fmi2Terminated, and a refused step's status; FMI 3.0: the last
+    successful time doStep returns. The step is the shim's (the runtime's binary keeps its own record)."""
+    raw = Raw(fmus["AuvPlant"], "statuses")
+    s, vr = raw.slave, raw.vr
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.doStep(0.0, 0.05)
+    assert s.getRealStatus(fmi2LastSuccessfulTime) == 0.05 and s.getBooleanStatus(fmi2Terminated) is False
+    s.setReal([vr["tau.Z"]], [math.nan])
+    assert raw.refused(s.doStep, 0.05, 0.05)
+    assert s.getRealStatus(fmi2LastSuccessfulTime) == 0.05 and s.getBooleanStatus(fmi2Terminated) is True
+    with pytest.raises(FMICallException) as other:  # other kinds: the runtime's answer, a discard
+        s.getRealStatus(fmi2DoStepStatus)
+    assert other.value.status == 2
+    s.terminate()
+    s.freeInstance()
+
+    md = read_model_description(str(fmus3["AuvPlant"]))
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU3Slave(guid=md.instantiationToken, unzipDirectory=_unzip(fmus3["AuvPlant"]),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="statuses3")
+    slave.instantiate(loggingOn=False)
+    slave.enterInitializationMode(startTime=1.0)
+    slave.exitInitializationMode()
+    assert slave.doStep(1.0, 0.05) == (False, False, False, 1.05)
+    slave.setFloat64([refs["tau.Z"]], [math.nan])
+    with pytest.raises(FMICallException) as refused:
+        slave.doStep(1.05, 0.05)
+    assert refused.value.status == 3
+    slave.terminate()
+    slave.freeInstance()
