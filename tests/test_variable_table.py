@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -82,8 +83,9 @@ def test_without_the_shim_creating_the_instance_the_values_are_python_s_own(fmus
     assert not Values(ROWS, str(shim)).shared and not mapped(shim)  # a shim not loaded is never loaded
 
 
-def test_an_instance_leaves_its_fmu_s_binary_to_the_host_to_unload(fmus):
-    with FmuInstance(fmus["Disturbance"], "unloaded") as inst:
+def test_an_instance_leaves_its_fmu_s_binary_to_the_host_to_unload(fmus, tmp_path):
+    own = shutil.copy(fmus["Disturbance"], tmp_path / "Disturbance.fmu")  # no other instance keeps its binary
+    with FmuInstance(own, "unloaded") as inst:
         inst.do_step(0.05)
         shim = next(Path(inst._dir).rglob("Disturbance.so"))
         assert mapped(shim)
