@@ -53,6 +53,18 @@ void table_expect(Table *table);
 /* Whether every one of `vr` is a variable of `kind` (and, for `settable`, may be set by the shim now). */
 int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n);
 void table_free(Table *table);
+/* Copy the values of `vr` out of the table into `v`, each converted by `value`, an expression of the double
+ * `x`; or into the table from `v`, each converted from the `T` `x`. */
+#define TABLE_READ(table, vr, n, v, value) \
+    for (size_t i = 0; i < (n); i++) {     \
+        double x = (table)->values[(vr)[i]]; \
+        (v)[i] = value;                      \
+    }
+#define TABLE_WRITE(table, vr, n, v, T, value) \
+    for (size_t i = 0; i < (n); i++) {         \
+        T x = (v)[i];                          \
+        (table)->values[(vr)[i]] = value;      \
+    }
 /* A doStep made by calling the instance's Python directly, past the runtime: STEP_DONE, STEP_LOGGED (done, and
  * messages wait in the runtime's queue), STEP_REFUSED (refused or failed, the reason among those messages),
  * STEP_RAISED (the Python raised, printed on stderr); or STEP_UNAVAILABLE, when the call is the runtime's. */

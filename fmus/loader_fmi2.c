@@ -66,10 +66,7 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
     EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) {     \
         Instance *in = (Instance *)c;                                                            \
         if (!in || (n && !v) || !table_allows(&in->table, kind, 0, vr, n)) return forward_##name(c, vr, n, v); \
-        for (size_t i = 0; i < n; i++) {                                                         \
-            double x = in->table.values[vr[i]];                                                  \
-            v[i] = value;                                                                        \
-        }                                                                                        \
+        TABLE_READ(&in->table, vr, n, v, value)                                        \
         return fmi2OK;                                                                           \
     }
 #define SET(name, T, kind, value)                                                                \
@@ -78,10 +75,7 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
     EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const T v[]) { \
         Instance *in = (Instance *)c;                                                            \
         if (!in || (n && !v) || !table_allows(&in->table, kind, 1, vr, n)) return forward_##name(c, vr, n, v); \
-        for (size_t i = 0; i < n; i++) {                                                         \
-            T x = v[i];                                                                          \
-            in->table.values[vr[i]] = value;                                                     \
-        }                                                                                        \
+        TABLE_WRITE(&in->table, vr, n, v, T, value)                                     \
         return fmi2OK;                                                                           \
     }
 

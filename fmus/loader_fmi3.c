@@ -227,10 +227,7 @@ EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
         Instance *in = (Instance *)c;                                                            \
         if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 0, vr, nvr))       \
             return forward_##name(c, vr, nvr, v, nv);                                            \
-        for (size_t i = 0; i < nvr; i++) {                                                       \
-            double x = in->table.values[vr[i]];                                                  \
-            v[i] = value;                                                                        \
-        }                                                                                        \
+        TABLE_READ(&in->table, vr, nvr, v, value)                                        \
         return fmi3OK;                                                                           \
     }
 #define SET(name, T, kind, value)                                                                \
@@ -239,10 +236,7 @@ EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
         Instance *in = (Instance *)c;                                                            \
         if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 1, vr, nvr))       \
             return forward_##name(c, vr, nvr, v, nv);                                            \
-        for (size_t i = 0; i < nvr; i++) {                                                       \
-            T x = v[i];                                                                          \
-            in->table.values[vr[i]] = value;                                                     \
-        }                                                                                        \
+        TABLE_WRITE(&in->table, vr, nvr, v, T, value)                                     \
         return fmi3OK;                                                                           \
     }
 GET(fmi3GetFloat64, fmi3Float64, REAL, x)
