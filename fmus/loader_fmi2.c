@@ -30,6 +30,7 @@ typedef struct {
     int stepped;                   /* a doStep was made past the runtime: the status below is the shim's */
     fmi2Real last_successful;      /* fmi2LastSuccessfulTime */
     fmi2Boolean terminated;        /* fmi2Terminated: a step was refused */
+    char *name;                    /* the instance's name, for the shim's own messages */
 } Instance;
 
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -115,11 +116,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     in->wrapped.logger = relay;
     in->wrapped.componentEnvironment = in;
     in->logging.on = loggingOn;
+    in->name = strdup(instanceName ? instanceName : "");
     table_expect(&in->table);
     in->inner = f(instanceName, fmuType, fmuGUID, fmuResourceLocation, &in->wrapped, visible, fmi2True);
     table_expect(NULL);
     if (!in->inner) {
         table_free(&in->table);
+        free(in->name);
         free(in);
         return NULL;
     }
@@ -134,6 +137,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (f) f(in->inner);
     logging_forget(&in->logging);
     table_free(&in->table);
+    free(in->name);
     free(in);
     instance_freed();
 }
@@ -203,7 +207,8 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     in->worst = fmi2OK;
     if (outcome != STEP_DONE) deliver(in);
     if (outcome == STEP_RAISED)
-        relay(in, "", fmi2Error, "logStatusError", "doStep: the model's Python raised (its traceback is on stderr)");
+        relay(in, in->name, fmi2Error, "logStatusError",
+              "doStep: the model's Python raised (its traceback is on stderr)");
     in->stepped = 1;
     int done = outcome == STEP_DONE || outcome == STEP_LOGGED;
     in->last_successful = done ? t + h : t;
