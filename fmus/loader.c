@@ -1,6 +1,7 @@
 /* Loader shim, Python half: the part of our FMUs' binary that brings a Python for the runtime's binary.
  * The FMI half, loader_fmi2.c or loader_fmi3.c, is compiled with it into <model identifier>.so and
- * forwards every FMI call to the runtime's binary (pythonfmu's for FMI 2.0, pythonfmu3's for FMI 3.0).
+ * forwards the FMI calls to the runtime's binary (pythonfmu's for FMI 2.0, pythonfmu3's for FMI 3.0), but
+ * for the gets, sets and doSteps it answers itself (loader.h, Table).
  *
  * The runtime's binary uses libpython's symbols but does not declare the library, so a host that is
  * not Python fails with "undefined symbol: _Py_NoneStruct"; numpy-free as our FMUs are, they still
