@@ -93,7 +93,7 @@ def vector(names, causality: str, units, description: str, starts=None, tunable:
 # the access codes of the shim's table (fmus/loader.h): the kind in bits 0-1, "the shim may set it now" in bit 2
 _KIND_CODES = {"Real": 1, "Integer": 2, "Boolean": 3}
 _SETTABLE = 4
-_CASTS = {"Real": None, "Integer": int, "Boolean": bool}
+_CASTS = {kind: None if cast is float else cast for cast, kind in _KINDS.items()}  # Reals are read as stored
 
 
 def _shared_table(binary: str | None, n: int, step) -> int | None:
