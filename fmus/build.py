@@ -14,6 +14,7 @@ from __future__ import annotations
 import html
 import importlib
 import importlib.util
+import json
 import py_compile
 import shutil
 import subprocess
@@ -27,6 +28,8 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import fmpy
+
+from plant.native import library_name
 
 from .bundle import collect
 
@@ -142,6 +145,58 @@ def compile_loader(out: Path, real_binary: str, libpython: str, soname: str, fmi
     return out
 
 
+# The models' compiled kernels: the module that loads each (the kernel goes into its folder in the bundle),
+# its name, and the function of the tree's own code that writes its C (plant/ccode.py translates the models'
+# Python). IEEE double as the interpreter computes it: no fast-math, no FMA contraction, and libm's own sin,
+# cos, tan, exp and fmod rather than the compiler's folded or fused (sincos) versions.
+KERNELS = (("plant.auv", "plant", "plant.ccode:plant_source"),)
+KERNEL_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off", "-fno-fast-math",
+                "-fno-builtin-sin", "-fno-builtin-cos", "-fno-builtin-tan", "-fno-builtin-exp", "-fno-builtin-fmod")
+
+
+def kernel_sources(root: str | Path = ROOT) -> dict[str, str]:
+    """The C of each kernel, written by the code of the tree at ``root`` (not this process's imports)."""
+    script = ("import importlib, json, sys\n"
+              "out = {}\n"
+              "for name, spec in json.loads(sys.argv[1]):\n"
+              "    module, function = spec.split(':')\n"
+              "    out[name] = getattr(importlib.import_module(module), function)()\n"
+              "print(json.dumps(out))\n")
+    done = subprocess.run([sys.executable, "-c", script, json.dumps([(k, spec) for _, k, spec in KERNELS])],
+                          cwd=str(root), capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"writing the kernels' C from {root} failed:\n{done.stderr}")
+    return json.loads(done.stdout)
+
+
+def compile_kernels(out: Path, root: str | Path = ROOT) -> dict[str, Path]:
+    """Compile each kernel (KERNELS) of the tree at ``root`` into ``out``; kernel name -> library."""
+    libraries = {}
+    for name, text in kernel_sources(root).items():
+        source = out / f"{name}_kernel.c"
+        source.write_text(text)
+        library = out / library_name(name)
+        compiled = subprocess.run(["cc", *KERNEL_FLAGS, str(source), "-o", str(library), "-lm"],
+                                  capture_output=True, text=True)
+        if compiled.returncode != 0:
+            raise RuntimeError(f"compiling the {name} kernel failed (a C compiler 'cc' is needed to build the "
+                               f"FMUs):\n{compiled.stderr}")
+        libraries[name] = library
+    return libraries
+
+
+def install_kernels(root: str | Path = ROOT) -> list[Path]:
+    """Compile the kernels into the tree's package folders, where the models load them when run directly
+    (outside an FMU); returns their paths."""
+    paths = []
+    with tempfile.TemporaryDirectory(prefix="auv_kernels_") as tmp:
+        for (_, name, _), library in zip(KERNELS, compile_kernels(Path(tmp), root).values()):
+            target = Path(root) / name / library.name
+            shutil.copyfile(library, target)
+            paths.append(target)
+    return paths
+
+
 def _describe(recipe: FmuRecipe, fmi: FmiVersion, package: str, script: str, resources: Path,
               digest: str) -> tuple[bytes, bytes, int]:
     """modelDescription.xml, documentation/index.html and the value reference of ``time`` (FMI 3.0;
@@ -218,8 +273,12 @@ and nothing else. Build identity {html.escape(root.get("guid") or root.get("inst
 """
 
 
-def build_one(recipe: FmuRecipe, out: Path, root: Path = ROOT, fmi: FmiVersion = FMI2) -> Path:
-    bundle = collect([recipe.shell, f"fmus.{fmi.adapter}"], root, recipe.name)
+def build_one(recipe: FmuRecipe, out: Path, root: Path = ROOT, fmi: FmiVersion = FMI2,
+              kernels: dict[str, Path] | None = None) -> Path:
+    """Build one FMU; ``kernels`` (compile_kernels) go inside it beside the modules that load them."""
+    beside = {module: {kernels[name].name: kernels[name].read_bytes()} for module, name, _ in KERNELS
+              if name in (kernels or {})}
+    bundle = collect([recipe.shell, f"fmus.{fmi.adapter}"], root, recipe.name, beside)
     script = f"{bundle.package}_fmu"
     binaries = runtime_binaries(fmi)
     libpython, soname = python_library()
@@ -278,10 +337,13 @@ def build(out_dir: str | Path = DEFAULT_OUT, names: list[str] | None = None, roo
     if unknown:
         raise ValueError(f"unknown FMU {sorted(unknown)}; known: {[r.name for r in RECIPES]}")
     paths = []
-    for number in versions:
-        out = fmu_folder(out_dir, number)
-        out.mkdir(parents=True, exist_ok=True)
-        paths += [build_one(r, out, Path(root), VERSIONS[number]) for r in RECIPES if not names or r.name in names]
+    with tempfile.TemporaryDirectory(prefix="auv_kernels_") as tmp:
+        kernels = compile_kernels(Path(tmp), root)
+        for number in versions:
+            out = fmu_folder(out_dir, number)
+            out.mkdir(parents=True, exist_ok=True)
+            paths += [build_one(r, out, Path(root), VERSIONS[number], kernels) for r in RECIPES
+                      if not names or r.name in names]
     return paths
 
 

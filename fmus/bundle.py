@@ -93,9 +93,11 @@ def _rewrite(text: str, edits: list[tuple[ast.ImportFrom, str]]) -> str:
     return "".join(lines)
 
 
-def collect(modules: list[str], project_root: Path, name: str) -> Bundle:
+def collect(modules: list[str], project_root: Path, name: str, beside: dict[str, dict[str, bytes]] | None = None) \
+        -> Bundle:
     """The bundle of ``modules`` (e.g. ``fmus.auv_plant_fmu``, ``fmus.fmi3``) and what they import, for
-    FMU ``name``."""
+    FMU ``name``. ``beside`` maps a module to files (name -> content) that go into its folder when it is
+    bundled: the compiled kernels (fmus/build.py)."""
     roots = _roots(project_root)
     files: dict[str, bytes] = {}
     pending, seen = list(modules), set()
@@ -138,6 +140,8 @@ def collect(modules: list[str], project_root: Path, name: str) -> Bundle:
         for pattern in DATA.get(module, ()):
             for data in sorted(path.parent.glob(pattern)):
                 files[(rel_path.parent / data.relative_to(path.parent)).as_posix()] = data.read_bytes()
+        for file_name, data in (beside or {}).get(module, {}).items():
+            files[(rel_path.parent / file_name).as_posix()] = data
     digest = hashlib.sha256()
     for rel in sorted(files):
         digest.update(rel.encode() + b"\0" + files[rel] + b"\0")

@@ -5,13 +5,16 @@ Standard library only: this is the code the plant FMU runs.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from .current import Current, CurrentState
 from .inertia import inverse, mass_matrix_rows
 from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
 from .latency import DelayLine
+from .native import DOUBLES, function, load
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 from .sensors import Measurement, Sensors
 from .tether import Tether
@@ -182,6 +185,46 @@ def advance(state, force, n, h):
 """
 
 
+# the constants the model's text names, in the order the native kernel reads them after M and M^-1
+CONSTANTS = ("WB", "tension", "reach", "floor", "gx", "gy", "gz", "rx", "ry", "rz",
+             *(f"lin{i}" for i in range(6)), *(f"quad{i}" for i in range(6)))
+
+
+def model_constants(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float) -> dict[str, float]:
+    """The numbers the model's text names, for one vehicle and scenario."""
+    numbers = {
+        "WB": vehicle.W - B, "tension": tension, "reach": payload.L, "floor": payload.floor_z,
+        "gx": vehicle.xG * vehicle.W - vehicle.xB * B, "gy": vehicle.yG * vehicle.W - vehicle.yB * B,
+        "gz": vehicle.zG * vehicle.W - vehicle.zB * B, **dict(zip(("rx", "ry", "rz"), payload.r)),
+    }
+    for i, (lin, quad, s) in enumerate(zip(LINEAR_DAMPING, QUADRATIC_DAMPING, scale)):
+        numbers[f"lin{i}"] = -getattr(vehicle, lin) * s
+        numbers[f"quad{i}"] = -getattr(vehicle, quad) * s
+    # Python floats: one numpy scalar (a caller's parameter) would make every state variable one
+    return {name: float(numbers[name]) for name in CONSTANTS}
+
+
+def model_source(products: dict[str, str], payload: bool, current: bool) -> str:
+    """The text of ``derivatives`` and ``advance`` from _RHS: the one source of the plant's equations,
+    run by the interpreter (compile_model) and translated to C (plant/ccode.py). ``products`` gives the
+    expressions of M nu ({a0}..{b2}) and M^-1 F ({M_inv0}..{M_inv5})."""
+    rhs = _RHS.format(payload=_PAYLOAD if payload else "", cx=" + vcx" if current else "",
+                      cy=" + vcy" if current else "", **products)
+
+    def names(fmt):
+        return ", ".join(fmt.format(x=x, s=f"{x}_start", k=f"{x}_sum", dx=f"d{x}") for x in STATE)
+
+    def indent(spaces):
+        return "\n".join(" " * spaces + line for line in rhs.splitlines())
+
+    inputs = "f0, f1, f2, f3, f4, f5" + (", vcx, vcy" if current else "")
+    fields = {"inputs": inputs, "x": names("{x}"), "s": names("{s}"), "k": names("{k}"), "dx": names("{dx}"),
+              "s_half_dx": names("{s} + half * {dx}"), "s_h_dx": names("{s} + h * {dx}"),
+              "k_2dx": names("{k} + 2.0 * {dx}"), "s_final": names("{s} + sixth * ({k} + {dx})")}
+    return (_DERIVATIVES_FUNCTION.format(rhs=indent(4), **fields)
+            + _ADVANCE_FUNCTION.format(rhs=indent(8), **fields))
+
+
 def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float, current: bool = False):
     """(derivatives, advance) for one vehicle and scenario, compiled from _RHS with its constants bound.
 
@@ -195,34 +238,37 @@ def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: 
     products = dict(zip(("a0", "a1", "a2", "b0", "b1", "b2"), sparse_products(M, NU)))
     F = [f"F{i}" for i in range(6)]
     products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(inverse(M), F)))
-    rhs = _RHS.format(payload=_PAYLOAD if tension else "", cx=" + vcx" if current else "",
-                      cy=" + vcy" if current else "", **products)
-    numbers = {
-        "WB": vehicle.W - B, "tension": tension, "reach": payload.L, "floor": payload.floor_z,
-        "gx": vehicle.xG * vehicle.W - vehicle.xB * B, "gy": vehicle.yG * vehicle.W - vehicle.yB * B,
-        "gz": vehicle.zG * vehicle.W - vehicle.zB * B, **dict(zip(("rx", "ry", "rz"), payload.r)),
-    }
-    for i, (lin, quad, s) in enumerate(zip(LINEAR_DAMPING, QUADRATIC_DAMPING, scale)):
-        numbers[f"lin{i}"] = -getattr(vehicle, lin) * s
-        numbers[f"quad{i}"] = -getattr(vehicle, quad) * s
-    # Python floats: one numpy scalar (a caller's parameter) would make every state variable one
-    constants = {name: float(x) for name, x in numbers.items()}
+    constants: dict = model_constants(vehicle, B, scale, payload, tension)
     constants.update(cos=math.cos, sin=math.sin, THETA_MAX=THETA_MAX, SingularAttitudeError=SingularAttitudeError)
-
-    def names(fmt):
-        return ", ".join(fmt.format(x=x, s=f"{x}_start", k=f"{x}_sum", dx=f"d{x}") for x in STATE)
-
-    def indent(spaces):
-        return "\n".join(" " * spaces + line for line in rhs.splitlines())
-
-    inputs = "f0, f1, f2, f3, f4, f5" + (", vcx, vcy" if current else "")
-    fields = {"inputs": inputs, "x": names("{x}"), "s": names("{s}"), "k": names("{k}"), "dx": names("{dx}"),
-              "s_half_dx": names("{s} + half * {dx}"), "s_h_dx": names("{s} + h * {dx}"),
-              "k_2dx": names("{k} + 2.0 * {dx}"), "s_final": names("{s} + sixth * ({k} + {dx})")}
-    source = (_DERIVATIVES_FUNCTION.format(rhs=indent(4), **fields)
-              + _ADVANCE_FUNCTION.format(rhs=indent(8), **fields))
+    source = model_source(products, bool(tension), current)
     exec(compile(source, "<plant model>", "exec"), constants)
     return constants["derivatives"], constants["advance"]
+
+
+def plant_variant(payload: bool, current: bool) -> str:
+    """The C name of the kernel's advance for the model text with (payload, current)."""
+    return f"auv_advance_p{int(payload)}c{int(current)}"
+
+
+def native_advance(library: ctypes.CDLL, vehicle: Vehicle, B: float, scale, payload: Payload, tension: float,
+                   current: bool = False):
+    """compile_model's ``advance`` as the compiled kernel (plant/ccode.py translates the same text), with
+    the same arguments, result and errors, bit for bit."""
+    M = mass_matrix_rows(vehicle)
+    numbers = [float(c) for row in (*M, *inverse(M)) for c in row]
+    numbers += model_constants(vehicle, B, scale, payload, tension).values()
+    k = (ctypes.c_double * len(numbers))(*numbers)
+    kernel = function(library, plant_variant(bool(tension), current), DOUBLES, DOUBLES, DOUBLES, ctypes.c_long,
+                      ctypes.c_double, DOUBLES, DOUBLES)
+    State, Force = ctypes.c_double * len(STATE), ctypes.c_double * (8 if current else 6)
+    out, error = State(), ctypes.c_double()
+
+    def advance(state, force, n, h):
+        if kernel(k, State(*state), Force(*force), n, h, out, ctypes.byref(error)):
+            raise SingularAttitudeError(error.value)
+        return out[:]
+
+    return advance
 
 
 class Auv:
@@ -260,9 +306,13 @@ class Auv:
         self.commanded = DelayLine(self.physics.command_latency, initial=[0.0] * 6)  # the plant starts at rest
 
     def _compile(self) -> None:
-        self.derivatives, self.advance = compile_model(
-            self.vehicle, self.B_total, [1.0 + x for x in self.physics.extra_damping], self.physics.payload,
-            self.rope_tension_wet, current=self.physics.current.active)
+        model = (self.vehicle, self.B_total, [1.0 + x for x in self.physics.extra_damping], self.physics.payload,
+                 self.rope_tension_wet)
+        current = self.physics.current.active
+        self.derivatives, self.advance = compile_model(*model, current=current)
+        library, self.kernel_notice = load(Path(__file__).parent, "plant")  # why the kernel is not used, or ""
+        if library is not None:
+            self.advance = native_advance(library, *model, current=current)
 
     # pickling (FMU state): the compiled model is rebuilt from the parameters, not stored
     def __getstate__(self) -> dict:

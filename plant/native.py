@@ -1,0 +1,59 @@
+"""The models' compiled kernels: finding and loading them, and falling back to the interpreter.
+
+A kernel is a plain C shared library (no Python ABI: one file serves every Python on its platform),
+translated from the models' own Python by ``plant/ccode.py`` and compiled by ``fmus/build.py`` into the
+package folder it belongs to (``plant/``, ``controller/``), inside every FMU that carries that package.
+It is called through ctypes, which the standard library has. Where it cannot load (another platform,
+no compiler when the FMU was built, a file removed) the interpreted Python runs instead and gives the
+same numbers; ``AUV_COSIM_PURE_PYTHON=1`` chooses that on purpose.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+import sys
+from pathlib import Path
+
+PURE_PYTHON = "AUV_COSIM_PURE_PYTHON"
+_loaded: dict[Path, tuple[ctypes.CDLL | None, str]] = {}
+
+
+def library_name(kernel: str) -> str:
+    """The kernel's file name for the platform it runs on: a file built for another never loads here."""
+    return f"_{kernel}_kernel.{sys.platform}-{platform.machine()}.so"
+
+
+def forced() -> bool:
+    """Whether the user asked for the interpreted models (AUV_COSIM_PURE_PYTHON=1)."""
+    return os.environ.get(PURE_PYTHON, "") not in ("", "0")
+
+
+def load(folder: str | Path, kernel: str) -> tuple[ctypes.CDLL | None, str]:
+    """(library, "") or (None, why not): the kernel ``kernel`` from ``folder``, loaded once per process."""
+    if forced():
+        return None, f"{PURE_PYTHON}={os.environ[PURE_PYTHON]} asks for the interpreted models"
+    path = Path(folder) / library_name(kernel)
+    if path not in _loaded:
+        if not path.is_file():
+            _loaded[path] = None, f"no compiled {kernel} kernel {path.name} (built without a C compiler, or " \
+                                  "for another platform): the interpreted models run instead, with the same numbers"
+        else:
+            try:
+                _loaded[path] = ctypes.CDLL(str(path)), ""
+            except OSError as err:
+                _loaded[path] = None, f"the compiled {kernel} kernel {path.name} does not load ({err}): the " \
+                                      "interpreted models run instead, with the same numbers"
+    return _loaded[path]
+
+
+def function(library: ctypes.CDLL, name: str, *argtypes):
+    """The kernel's C function ``name`` (int result: 0, or an error code)."""
+    f = getattr(library, name)
+    f.argtypes = argtypes
+    f.restype = ctypes.c_int
+    return f
+
+
+DOUBLES = ctypes.POINTER(ctypes.c_double)
