@@ -7,13 +7,26 @@ and eta_dot = J(eta) nu, computes tau_eta, and sends the body-frame tau = J(eta)
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from plant.kinematics import rate_rows, rotation_rows, wrap_angle
+from plant.kinematics import SingularAttitudeError, rates, rotation, wrap_angle
+from plant.native import DOUBLES, function, load
 
-from .nominal import NominalModel
-from .observer import DEFAULT_L, StaObserver, levant_gains, sign
+from .nominal import NominalModel, nominal_bias
+from .observer import (
+    DEFAULT_L,
+    OBS_D_HAT,
+    OBS_SIGMA_HAT,
+    StaObserver,
+    levant_gains,
+    sign,
+    sta_drift,
+    sta_sigma,
+    sta_update,
+)
 
 LAWS = ("PD", "PID", "RPD", "BS", "RBS")
 BASELINE = {"PD": "PD", "PID": "PID", "RPD": "PD", "BS": "BS", "RBS": "BS"}
@@ -64,12 +77,25 @@ class ControlOutput:
     saturated: bool
 
 
+# The controller's arrays, as the kernel function `sample` reads and writes them (offsets):
+# parameters: per-DOF gains, nominal M_eta and its inverse, the controlled DOF, the actuator limits; then scalars
+KP, KD, KI, LAMBDA, UPSILON, MASS, M_INV, MASK, LIMIT = 0, 6, 12, 18, 24, 30, 36, 42, 48
+LAW_BASELINE, LAW_ROBUST, BETA, TS, DELAY, ACTUATOR_TAU, DECAY, SHARE, PARAMS = 54, 55, 56, 57, 58, 59, 60, 61, 62
+BASELINE_CODE = {"PD": 0, "PID": 1, "BS": 2}
+PID_CODE, BS_CODE = 1.0, 2.0
+# state: the PID integral, the command sent last, the lagging actuators' force, the drift held, K_hat, psi
+INTEGRAL, SENT, FORCE, F_PREV, K_HAT, PSI, PSI_SET, F_PREV_SET, STATE = 0, 6, 12, 18, 24, 25, 26, 27, 28
+# outputs
+TAU, TAU_ETA, ERROR, D_HAT, SIGMA_HAT, K_HAT_OUT, SATURATED, OUTPUTS = 0, 6, 12, 18, 24, 30, 31, 32
+
+
 @dataclass
 class Controller:
     """Sampled observer + control law; call :meth:`update` once per sample time ``Ts``.
 
-    Per-sample vectors are lists of floats: the law is a few operations per DOF, for which numpy's
-    per-call cost would be most of the controller's time.
+    The arithmetic of a sample is :func:`sample`, written in the subset of Python that plant/ccode.py
+    translates to C: the compiled kernel (controller/ccode.py, built into the FMU) runs it where it
+    loads, the interpreter where it does not or ``AUV_COSIM_PURE_PYTHON=1``, with the same numbers.
     """
 
     law: str = "RPD"
@@ -101,7 +127,6 @@ class Controller:
         if not (self.actuator_tau >= 0.0 and math.isfinite(self.actuator_tau)):
             raise ValueError(f"parameter actuator.tau = {self.actuator_tau!r} must be >= 0 s (0: no lag)")
         self.mask = [bool(c) for c in self.controlled]
-        self.retune(self.gains)
         self.limit = [float(x) for x in self.tau_max]
         if not all(x > 0.0 for x in self.limit):
             raise ValueError(f"actuator limits tau_max = {self.tau_max} must all be > 0")
@@ -112,15 +137,45 @@ class Controller:
         # M_eta: the yaw rotation J (53) leaves the isotropic translational mass unchanged
         self.M = [float(x) for x in (n.m, n.m, n.m, n.Ix, n.Iy, n.Iz)]
         self.M_inv = [1.0 / x for x in self.M]
-        self.K_hat = self.gains.K_hat0
-        self.integral = [0.0] * 6
-        self._psi: float | None = None
-        self._f_prev: list | None = None
-        self._sent = [0.0] * 6  # the body-frame command sent at the previous sample (the plant starts at 0)
-        self._force = [0.0] * 6  # the body-frame force the lagging actuators produce now
+        self._decay = self._share = 0.0
         if self.actuator_tau > 0.0:  # the lag's exact step over a sample with its input held
             self._decay = math.exp(-self.Ts / self.actuator_tau)
             self._share = self.actuator_tau / self.Ts * (1.0 - self._decay)  # the decaying part's mean
+        self._state = [0.0] * STATE
+        self._state[K_HAT] = float(self.gains.K_hat0)
+        self._params = [0.0] * PARAMS
+        self.retune(self.gains)
+        self._bind()
+
+    def _bind(self) -> None:
+        """Run the samples compiled where the kernel loads (its arrays then live in C doubles), else
+        interpreted; ``kernel_notice`` says why not, or is empty."""
+        library, self.kernel_notice = load(Path(__file__).parent, "controller")
+        self._kernel = None
+        if library is not None:
+            self._kernel = function(library, "sample", *[DOUBLES] * 11, DOUBLES)
+            self._params, self._state = _doubles(self._params), _doubles(self._state)
+            self._nominal_params = _doubles(self.nominal.params())
+            self.observer.params, self.observer.state = _doubles(self.observer.params), _doubles(self.observer.state)
+        else:
+            self._nominal_params = self.nominal.params()
+
+    # pickling (FMU state): the arrays as lists, the kernel bound again when restored
+    def __getstate__(self) -> dict:
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_nominal_params")}
+        return {**state, "_params": list(self._params), "_state": list(self._state)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind()
+
+    @property
+    def integral(self) -> list[float]:
+        return list(self._state[INTEGRAL:INTEGRAL + 6])
+
+    @property
+    def K_hat(self) -> float:
+        return self._state[K_HAT]
 
     def retune(self, gains: Gains) -> None:
         """Take new law gains and adaptive rates from the next sample on; the observer, the integral and
@@ -129,92 +184,190 @@ class Controller:
         self.gains = gains
         self.Kp, self.Kd, self.Ki = _six(gains.Kp), _six(gains.Kd), _six(gains.Ki)
         self.Lambda, self.Upsilon = _six(gains.Lambda), _six(gains.Upsilon)
-
-    def unwrap_psi(self, psi: float) -> float:
-        """Continuous yaw for the observer, whether or not the plant wraps its heading."""
-        self._psi = psi if self._psi is None else self._psi + wrap_angle(psi - self._psi)
-        return self._psi
+        baseline = BASELINE[self.law]
+        values = [*self.Kp, *self.Kd, *self.Ki, *self.Lambda, *self.Upsilon, *self.M, *self.M_inv,
+                  *(1.0 if c else 0.0 for c in self.mask), *self.limit, float(BASELINE_CODE[baseline]),
+                  1.0 if self.law in ROBUST else 0.0, float(gains.beta_BS if baseline == "BS" else gains.beta),
+                  float(self.Ts), float(self.delay), float(self.actuator_tau), self._decay, self._share]
+        for i, x in enumerate(values):
+            self._params[i] = x
 
     def update(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot) -> ControlOutput:
         inputs = {"eta": eta, "nu": nu, "eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot}
         for name, values in inputs.items():
             if not all(map(math.isfinite, values)):
                 raise ValueError(f"input {name} = {[float(x) for x in values]} is not finite")
-        M, M_inv, mask, L, U = self.M, self.M_inv, self.mask, self.Lambda, self.Upsilon
-        z1 = [float(x) for x in eta]
-        z1[5] = self.unwrap_psi(z1[5])
-        R, T = rotation_rows(*eta[3:6]), rate_rows(eta[3], eta[4])
-        z2 = _apply(R, nu[:3]) + _apply(T, nu[3:])  # eta_dot = J(eta) nu
-        e = [a - b for a, b in zip(z1, eta_d)]
-        e[3:] = [wrap_angle(a) for a in e[3:]]
-        e_dot = [a - b for a, b in zip(z2, eta_d_dot)]
-
         obs = self.observer
-        d_hat = obs.update(obs.sigma(z1, z2), self._f_prev)
-        model = self.nominal
-        bias_z2, bias_ref = model.bias(z1, z2, z2, eta_d_dot)
-        F = [-(b * k) for b, k in zip(bias_z2, M_inv)]  # F(z) = -M^-1 (C z2 + D z2 + g), eq. (8)
-
-        baseline = BASELINE[self.law]
-        if baseline == "BS":
-            s = [b + lam * a for a, b, lam in zip(e, e_dot, L)]  # e2
-            beta = self.gains.beta_BS
+        arrays = (self._params, self._nominal_params, obs.params, obs.state, self._state)
+        if self._kernel is not None:
+            out, error = _OUTPUTS(), ctypes.c_double()
+            if self._kernel(*arrays, *(_SIX(*v) for v in inputs.values()), out, ctypes.byref(error)):
+                raise SingularAttitudeError(error.value)
         else:
-            s, beta = e_dot, self.gains.beta
-        robust = self.law in ROBUST
-        if robust:  # the STA compensation -d_hat and the adaptive switching term -K_hat sgn(s)
-            K_sgn = [self.K_hat * sign(x) if c else 0.0 for x, c in zip(s, mask)]
-        if baseline == "BS":
-            bracket = [ddot - a - f + lam * (lam * a - e2) - ups * e2
-                       for ddot, a, f, e2, lam, ups in zip(eta_d_ddot, e, F, s, L, U)]
+            out = [0.0] * OUTPUTS
+            sample(*arrays, *([float(x) for x in v] for v in inputs.values()), out)
+        out = out[:]
+        return ControlOutput(out[TAU:TAU + 6], out[TAU_ETA:TAU_ETA + 6], out[ERROR:ERROR + 6], out[D_HAT:D_HAT + 6],
+                             out[SIGMA_HAT:SIGMA_HAT + 6], out[K_HAT_OUT], out[SATURATED] != 0.0)
+
+
+_SIX, _OUTPUTS = ctypes.c_double * 6, ctypes.c_double * OUTPUTS
+
+
+def _doubles(values) -> ctypes.Array:
+    return (ctypes.c_double * len(values))(*values)
+
+
+def sample(p, nm, op, os, st, eta, nu, eta_d, eta_d_dot, eta_d_ddot, out) -> None:
+    """One sample of the observer and the law: parameters ``p``, nominal model ``nm``, observer parameters
+    ``op`` and state ``os``, controller state ``st`` (offsets above); the outputs into ``out``."""
+    z1 = [0.0] * 6
+    for j in range(6):
+        z1[j] = eta[j]
+    # continuous yaw for the observer, whether or not the plant wraps its heading
+    if st[PSI_SET] == 0.0:
+        st[PSI] = z1[5]
+    else:
+        st[PSI] = st[PSI] + wrap_angle(z1[5] - st[PSI])
+    st[PSI_SET] = 1.0
+    z1[5] = st[PSI]
+    R = [0.0] * 9
+    T = [0.0] * 9
+    rotation(eta[3], eta[4], eta[5], R)
+    rates(eta[3], eta[4], T)
+    z2 = [0.0] * 6  # eta_dot = J(eta) nu
+    for i in range(3):
+        z2[i] = R[3 * i] * nu[0] + R[3 * i + 1] * nu[1] + R[3 * i + 2] * nu[2]
+        z2[3 + i] = T[3 * i] * nu[3] + T[3 * i + 1] * nu[4] + T[3 * i + 2] * nu[5]
+    e = [0.0] * 6
+    e_dot = [0.0] * 6
+    for j in range(6):
+        e[j] = z1[j] - eta_d[j]
+        if j >= 3:
+            e[j] = wrap_angle(e[j])
+        e_dot[j] = z2[j] - eta_d_dot[j]
+
+    sigma = [0.0] * 6
+    sta_sigma(op, z1, z2, sigma)
+    f_prev = [0.0] * 6
+    for j in range(6):
+        f_prev[j] = st[F_PREV + j]
+    sta_update(op, os, sigma, f_prev, st[F_PREV_SET] != 0.0)
+    bias_z2 = [0.0] * 6
+    bias_ref = [0.0] * 6
+    nominal_bias(nm, z1, z2, z2, bias_z2)
+    nominal_bias(nm, z1, z2, eta_d_dot, bias_ref)
+    F = [0.0] * 6  # F(z) = -M^-1 (C z2 + D z2 + g), eq. (8)
+    for j in range(6):
+        F[j] = -(bias_z2[j] * p[M_INV + j])
+
+    baseline = p[LAW_BASELINE]
+    robust = p[LAW_ROBUST] != 0.0
+    s = [0.0] * 6  # the sliding variable: e2 for BS, e_dot otherwise
+    K_sgn = [0.0] * 6  # the adaptive switching term K_hat sgn(s)
+    tau_eta = [0.0] * 6
+    for j in range(6):
+        s[j] = e_dot[j] + p[LAMBDA + j] * e[j] if baseline == BS_CODE else e_dot[j]
+        if robust and p[MASK + j] != 0.0:
+            K_sgn[j] = st[K_HAT] * sign(s[j])
+        d_hat = os[OBS_D_HAT + j]
+        if baseline == BS_CODE:
+            lam = p[LAMBDA + j]
+            bracket = eta_d_ddot[j] - e[j] - F[j] + lam * (lam * e[j] - s[j]) - p[UPSILON + j] * s[j]
+            if robust:  # the STA compensation -d_hat and the adaptive switching term
+                bracket = bracket - d_hat - K_sgn[j]
+            tau_eta[j] = p[MASS + j] * bracket
+        else:
+            t = p[MASS + j] * eta_d_ddot[j] + bias_ref[j] - p[KP + j] * e[j] - p[KD + j] * e_dot[j]
+            if baseline == PID_CODE:
+                t = t - p[KI + j] * st[INTEGRAL + j]
             if robust:
-                bracket = [b - d - k for b, d, k in zip(bracket, d_hat, K_sgn)]
-            tau_eta = [m * b for m, b in zip(M, bracket)]
-        else:
-            tau_eta = [m * ddot + b - kp * a - kd * ad for m, ddot, b, kp, a, kd, ad in
-                       zip(M, eta_d_ddot, bias_ref, self.Kp, e, self.Kd, e_dot)]
-            if baseline == "PID":
-                tau_eta = [t - ki * i for t, ki, i in zip(tau_eta, self.Ki, self.integral)]
-            if robust:
-                tau_eta = [t - m * d - k for t, m, d, k in zip(tau_eta, M, d_hat, K_sgn)]
-        tau_eta = [t if c else 0.0 for t, c in zip(tau_eta, mask)]
+                t = t - p[MASS + j] * d_hat - K_sgn[j]
+            tau_eta[j] = t
+        if p[MASK + j] == 0.0:
+            tau_eta[j] = 0.0
 
-        tau_cmd = _apply_transposed(R, tau_eta[:3]) + _apply_transposed(T, tau_eta[3:])
-        tau = [min(max(t, -m), m) for t, m in zip(tau_cmd, self.limit)]
-        saturated = tau != tau_cmd
-        tau_eta_applied = earth_from_body(R, eta[3], eta[4], tau) if saturated else tau_eta
-        if baseline == "PID":  # no integrator growth while the actuators cannot follow (anti-windup)
-            self.integral = [i + (a if c and abs(ta - t) <= 1e-9 * (1.0 + abs(t)) else 0.0) * self.Ts
-                             for i, a, c, ta, t in zip(self.integral, e, mask, tau_eta_applied, tau_eta)]
-        if robust and not saturated:  # nor adaptive-gain growth
-            self.K_hat += self.Ts * beta * math.sqrt(sum(x * x for x, c in zip(s, mask) if c))
-        # the force acting over [t_k, t_k+1]: this sample's command, or the previous one carried into
-        # the earth frame at this sample's attitude; behind a lag, the mean of what the lag lets through
-        if self.actuator_tau > 0.0:
-            command = tau if self.delay == 0 else self._sent
-            mean = [c + (f - c) * self._share for f, c in zip(self._force, command)]
-            self._force = [c + (f - c) * self._decay for f, c in zip(self._force, command)]
-            acting = earth_from_body(R, eta[3], eta[4], mean)
-        else:
-            acting = tau_eta_applied if self.delay == 0 else earth_from_body(R, eta[3], eta[4], self._sent)
-        self._sent = tau
-        self._f_prev = obs.drift(F, z2, [k * t for k, t in zip(M_inv, acting)])
-        return ControlOutput(tau, tau_eta, e, list(d_hat), list(obs.sigma_hat), self.K_hat, saturated)
+    # tau = J^T tau_eta, saturated
+    tau_cmd = [0.0] * 6
+    tau = [0.0] * 6
+    saturated = False
+    for j in range(3):
+        tau_cmd[j] = R[j] * tau_eta[0] + R[3 + j] * tau_eta[1] + R[6 + j] * tau_eta[2]
+        tau_cmd[3 + j] = T[j] * tau_eta[3] + T[3 + j] * tau_eta[4] + T[6 + j] * tau_eta[5]
+    for j in range(6):
+        tau[j] = min(max(tau_cmd[j], -p[LIMIT + j]), p[LIMIT + j])
+        if tau[j] != tau_cmd[j]:
+            saturated = True
+    applied = [0.0] * 6
+    if saturated:
+        to_earth(R, eta[3], eta[4], tau, applied)
+    else:
+        for j in range(6):
+            applied[j] = tau_eta[j]
+    if baseline == PID_CODE:  # no integrator growth while the actuators cannot follow (anti-windup)
+        for j in range(6):
+            grows = p[MASK + j] != 0.0 and abs(applied[j] - tau_eta[j]) <= 1e-9 * (1.0 + abs(tau_eta[j]))
+            st[INTEGRAL + j] = st[INTEGRAL + j] + (e[j] if grows else 0.0) * p[TS]
+    if robust and not saturated:  # nor adaptive-gain growth
+        norm2 = 0.0
+        for j in range(6):
+            if p[MASK + j] != 0.0:
+                norm2 = norm2 + s[j] * s[j]
+        st[K_HAT] = st[K_HAT] + p[TS] * p[BETA] * math.sqrt(norm2)
+    # the force acting over [t_k, t_k+1]: this sample's command, or the previous one carried into
+    # the earth frame at this sample's attitude; behind a lag, the mean of what the lag lets through
+    acting = [0.0] * 6
+    command = [0.0] * 6
+    for j in range(6):
+        command[j] = tau[j] if p[DELAY] == 0.0 else st[SENT + j]
+    if p[ACTUATOR_TAU] > 0.0:
+        mean = [0.0] * 6
+        for j in range(6):
+            c = command[j]
+            f = st[FORCE + j]
+            mean[j] = c + (f - c) * p[SHARE]
+            st[FORCE + j] = c + (f - c) * p[DECAY]
+        to_earth(R, eta[3], eta[4], mean, acting)
+    elif p[DELAY] == 0.0:
+        for j in range(6):
+            acting[j] = applied[j]
+    else:
+        to_earth(R, eta[3], eta[4], command, acting)
+    minv_acting = [0.0] * 6
+    for j in range(6):
+        st[SENT + j] = tau[j]
+        minv_acting[j] = p[M_INV + j] * acting[j]
+    sta_drift(op, F, z2, minv_acting, f_prev)
+    for j in range(6):
+        st[F_PREV + j] = f_prev[j]
+    st[F_PREV_SET] = 1.0
+
+    for j in range(6):
+        out[TAU + j] = tau[j]
+        out[TAU_ETA + j] = tau_eta[j]
+        out[ERROR + j] = e[j]
+        out[D_HAT + j] = os[OBS_D_HAT + j]
+        out[SIGMA_HAT + j] = os[OBS_SIGMA_HAT + j]
+    out[K_HAT_OUT] = st[K_HAT]
+    out[SATURATED] = 1.0 if saturated else 0.0
 
 
-def _apply(A, x) -> list[float]:
-    """A x for a 3x3 of row tuples."""
-    return [r[0] * x[0] + r[1] * x[1] + r[2] * x[2] for r in A]
+def to_earth(R, phi: float, theta: float, tau, out) -> None:
+    """J^-T tau into ``out``, R the rotation's 9 entries: R^-T = R, and T^-T from the closed form
+    T^-1 = [[1, 0, -s0], [0, c1, c0 s1], [0, -s1, c0 c1]] (s0 = sin theta, c1 = cos phi, ...)."""
+    cphi = math.cos(phi)
+    sphi = math.sin(phi)
+    cth = math.cos(theta)
+    sth = math.sin(theta)
+    for i in range(3):
+        out[i] = R[3 * i] * tau[0] + R[3 * i + 1] * tau[1] + R[3 * i + 2] * tau[2]
+    out[3] = tau[3]
+    out[4] = cphi * tau[4] - sphi * tau[5]
+    out[5] = -sth * tau[3] + cth * sphi * tau[4] + cth * cphi * tau[5]
 
 
 def earth_from_body(R, phi: float, theta: float, tau) -> list[float]:
-    """J^-T tau: R^-T = R, and T^-T from the closed form T^-1 = [[1, 0, -s0], [0, c1, c0 s1], [0, -s1, c0 c1]]
-    (s0 = sin theta, c1 = cos phi, ...)."""
-    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
-    K, M, N = tau[3:]
-    return _apply(R, tau[:3]) + [K, cphi * M - sphi * N, -sth * K + cth * sphi * M + cth * cphi * N]
-
-
-def _apply_transposed(A, x) -> list[float]:
-    """A^T x for a 3x3 of row tuples."""
-    return [A[0][j] * x[0] + A[1][j] * x[1] + A[2][j] * x[2] for j in range(3)]
+    """J^-T tau (:func:`to_earth`) for R as three row tuples."""
+    out = [0.0] * 6
+    to_earth([x for row in R for x in row], phi, theta, tau, out)
+    return out

@@ -38,32 +38,59 @@ class NominalModel:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"parameter nominal.{name} = {getattr(self, name)!r} is not finite")
 
-    def bias(self, eta, eta_dot, *xs) -> list[list[float]]:
-        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) for each x: the matrices of
-        :func:`controller.nominal_matrices.evaluate` applied to x, in plain floats (tested equal to
-        round-off). The controller needs it for eta_dot and for the reference velocity every sample,
-        so the state's part is computed once for both.
+    def params(self) -> list[float]:
+        """The model as the array :func:`nominal_bias` reads (offsets NOM_M .. NOM_ZB)."""
+        return [float(x) for x in (self.m, self.Ix, self.Iy, self.Iz, *self.d, self.W, self.B, self.zB)]
 
-        With nu = J^T eta_dot, [a; b] = M nu and y = J^T x, J^T applied to the result is
-        C(nu) y - M J^T J_dot y + D y + g = [y2 x a; y1 x a + y2 x b] + m psi_dot [y1, -y0, 0, ...] + d y + g.
-        """
-        c, s = math.cos(eta[5]), math.sin(eta[5])
-        m, d = self.m, self.d
-        a0, a1, a2 = m * (c * eta_dot[0] + s * eta_dot[1]), m * (c * eta_dot[1] - s * eta_dot[0]), m * eta_dot[2]
-        b0, b1, b2 = self.Ix * eta_dot[3], self.Iy * eta_dot[4], self.Iz * eta_dot[5]
-        mr = m * eta_dot[5]
-        cth, sth, cphi, sphi = math.cos(eta[4]), math.sin(eta[4]), math.cos(eta[3]), math.sin(eta[3])
-        WB, zBB = self.W - self.B, self.zB * self.B
+    def bias(self, eta, eta_dot, *xs) -> list[list[float]]:
+        """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) for each x (:func:`nominal_bias`)."""
+        nm = self.params()
         out = []
         for x in xs:
-            y0, y1, y2, y3, y4, y5 = c * x[0] + s * x[1], c * x[1] - s * x[0], x[2], x[3], x[4], x[5]
-            body = (
-                y4 * a2 - y5 * a1 + mr * y1 + d[0] * y0 + WB * sth,
-                y5 * a0 - y3 * a2 - mr * y0 + d[1] * y1 - WB * cth * sphi,
-                y3 * a1 - y4 * a0 + d[2] * y2 - WB * cth * cphi,
-                y1 * a2 - y2 * a1 + y4 * b2 - y5 * b1 + d[3] * y3 - zBB * cth * sphi,
-                y2 * a0 - y0 * a2 + y5 * b0 - y3 * b2 + d[4] * y4 - zBB * sth,
-                y0 * a1 - y1 * a0 + y3 * b1 - y4 * b0 + d[5] * y5,
-            )
-            out.append([c * body[0] - s * body[1], s * body[0] + c * body[1], *body[2:]])
+            out.append([0.0] * 6)
+            nominal_bias(nm, eta, eta_dot, x, out[-1])
         return out
+
+
+# offsets into NominalModel.params()
+NOM_M, NOM_IX, NOM_IY, NOM_IZ, NOM_D, NOM_W, NOM_B, NOM_ZB = 0, 1, 2, 3, 4, 10, 11, 12
+
+
+def nominal_bias(nm, eta, eta_dot, x, out) -> None:
+    """(C_eta + D_eta) x + g_eta at the state (eta, eta_dot) into ``out``: the matrices of
+    :func:`controller.nominal_matrices.evaluate` applied to x, in plain floats (tested equal to round-off),
+    in the subset plant/ccode.py translates (the controller's kernel runs it compiled).
+
+    With nu = J^T eta_dot, [a; b] = M nu and y = J^T x, J^T applied to the result is
+    C(nu) y - M J^T J_dot y + D y + g = [y2 x a; y1 x a + y2 x b] + m psi_dot [y1, -y0, 0, ...] + d y + g.
+    """
+    c = math.cos(eta[5])
+    s = math.sin(eta[5])
+    m = nm[NOM_M]
+    a0 = m * (c * eta_dot[0] + s * eta_dot[1])
+    a1 = m * (c * eta_dot[1] - s * eta_dot[0])
+    a2 = m * eta_dot[2]
+    b0 = nm[NOM_IX] * eta_dot[3]
+    b1 = nm[NOM_IY] * eta_dot[4]
+    b2 = nm[NOM_IZ] * eta_dot[5]
+    mr = m * eta_dot[5]
+    cth = math.cos(eta[4])
+    sth = math.sin(eta[4])
+    cphi = math.cos(eta[3])
+    sphi = math.sin(eta[3])
+    WB = nm[NOM_W] - nm[NOM_B]
+    zBB = nm[NOM_ZB] * nm[NOM_B]
+    y0 = c * x[0] + s * x[1]
+    y1 = c * x[1] - s * x[0]
+    y2 = x[2]
+    y3 = x[3]
+    y4 = x[4]
+    y5 = x[5]
+    body0 = y4 * a2 - y5 * a1 + mr * y1 + nm[NOM_D] * y0 + WB * sth
+    body1 = y5 * a0 - y3 * a2 - mr * y0 + nm[NOM_D + 1] * y1 - WB * cth * sphi
+    out[2] = y3 * a1 - y4 * a0 + nm[NOM_D + 2] * y2 - WB * cth * cphi
+    out[3] = y1 * a2 - y2 * a1 + y4 * b2 - y5 * b1 + nm[NOM_D + 3] * y3 - zBB * cth * sphi
+    out[4] = y2 * a0 - y0 * a2 + y5 * b0 - y3 * b2 + nm[NOM_D + 4] * y4 - zBB * sth
+    out[5] = y0 * a1 - y1 * a0 + y3 * b1 - y4 * b0 + nm[NOM_D + 5] * y5
+    out[0] = c * body0 - s * body1
+    out[1] = s * body0 + c * body1

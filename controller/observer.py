@@ -81,9 +81,14 @@ def resolve_gains(dofs, L, K1, K2, checked) -> tuple[list[float], list[float], l
     return K1s, K2s, shortfalls
 
 
+# offsets into StaObserver.params and StaObserver.state, the arrays the kernel functions below work on
+OBS_K1, OBS_K2, OBS_GAMMA, OBS_H, OBS_SCHEME, OBS_SUBSTEPS, OBS_PARAMS = 0, 6, 12, 18, 19, 20, 21
+OBS_SIGMA_HAT, OBS_D_HAT, OBS_SIGMA_PREV, OBS_STARTED, OBS_STATE = 0, 6, 12, 18, 19
+
+
 class StaObserver:
-    """Per-DOF STA observer; gains are 6-vectors (diagonal K1, K2, Gamma). Vectors are lists of floats:
-    six scalar updates cost less than the numpy calls that would do them at once."""
+    """Per-DOF STA observer; gains are 6-vectors (diagonal K1, K2, Gamma). Its arithmetic is the functions
+    below, in the subset plant/ccode.py translates: the controller's kernel runs them compiled."""
 
     def __init__(self, K1, K2, Gamma, h: float, scheme: str = "implicit", substeps: int = 1):
         self.K1 = [float(k) for k in K1]
@@ -101,60 +106,103 @@ class StaObserver:
         self.h = h
         self.scheme = scheme
         self.substeps = substeps
-        self.sigma_hat = [0.0] * 6
-        self.d_hat = [0.0] * 6
-        self._sigma_prev: list[float] | None = None
+        self.params = [*self.K1, *self.K2, *self.Gamma, float(h), float(SCHEMES.index(scheme)), float(substeps)]
+        self.state = [0.0] * OBS_STATE
+
+    @property
+    def sigma_hat(self) -> list[float]:
+        return list(self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6])
+
+    @sigma_hat.setter
+    def sigma_hat(self, values) -> None:
+        self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6] = [float(x) for x in values]
+
+    @property
+    def d_hat(self) -> list[float]:
+        return list(self.state[OBS_D_HAT:OBS_D_HAT + 6])
+
+    @d_hat.setter
+    def d_hat(self, values) -> None:
+        self.state[OBS_D_HAT:OBS_D_HAT + 6] = [float(x) for x in values]
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "params": list(self.params), "state": list(self.state)}
 
     def sigma(self, z1, z2) -> list[float]:
         """The auxiliary variable (10)."""
-        return [b + g * a for a, b, g in zip(z1, z2, self.Gamma)]
+        out = [0.0] * 6
+        sta_sigma(self.params, z1, z2, out)
+        return out
 
     def drift(self, F, z2, Minv_tau_eta) -> list[float]:
         """The known part of sigma_dot (11): F(z) + Gamma z2 + M^-1 tau_eta."""
-        return [f + g * b + m for f, b, g, m in zip(F, z2, self.Gamma, Minv_tau_eta)]
+        out = [0.0] * 6
+        sta_drift(self.params, F, z2, Minv_tau_eta, out)
+        return out
 
     def update(self, sigma, f_prev) -> list[float]:
         """Take the new measurement sigma_k; ``f_prev`` is the drift held over the past sample
         (None at the first sample, which initialises sigma_hat = sigma, d_hat = 0). Returns d_hat."""
-        sigma = [float(x) for x in sigma]
-        if self._sigma_prev is None or f_prev is None:
-            self.sigma_hat = sigma
-        elif self.scheme == "implicit":
-            self._implicit(sigma, f_prev)
-        else:
-            self._explicit(sigma, f_prev)
-        self._sigma_prev = sigma
+        f = [0.0] * 6 if f_prev is None else [float(x) for x in f_prev]
+        sta_update(self.params, self.state, [float(x) for x in sigma], f, f_prev is not None)
         return self.d_hat
 
-    def _implicit(self, sigma, f):
-        h = self.h
-        sigma_hat, d_hat = [], []
-        for s_hat, d, s, fi, k1, K2 in zip(self.sigma_hat, self.d_hat, sigma, f, self.K1, self.K2):
-            k2 = 0.5 * K2
-            r = s_hat + h * (fi + d) - s
-            band = h * h * k2
-            if abs(r) <= band:
-                err, sgn = 0.0, r / band  # sgn: the selected element of Sgn(err)
-            else:
-                hk1 = h * k1
-                xi = 0.5 * (-hk1 + math.sqrt(hk1 * hk1 + 4.0 * (abs(r) - band)))
-                sgn = sign(r)
-                err = sgn * xi * xi
-            d_hat.append(d - h * k2 * sgn)
-            sigma_hat.append(s + err)
-        self.sigma_hat, self.d_hat = sigma_hat, d_hat
 
-    def _explicit(self, sigma, f):
-        n = self.substeps
-        h = self.h / n
-        prev = self._sigma_prev
-        sigma_hat, d_hat = list(self.sigma_hat), list(self.d_hat)
-        for i in range(n):
-            for j in range(6):
-                measured = prev[j] + (sigma[j] - prev[j]) * (i / n)
-                err = sigma_hat[j] - measured
-                sgn = sign(err)
-                sigma_hat_dot = f[j] - self.K1[j] * math.sqrt(abs(err)) * sgn + d_hat[j]
-                d_hat[j] = d_hat[j] - h * self.K2[j] * 0.5 * sgn
-                sigma_hat[j] = sigma_hat[j] + h * sigma_hat_dot
-        self.sigma_hat, self.d_hat = sigma_hat, d_hat
+def sta_sigma(op, z1, z2, out) -> None:
+    """sigma = z2 + Gamma z1 (10)."""
+    for j in range(6):
+        out[j] = z2[j] + op[OBS_GAMMA + j] * z1[j]
+
+
+def sta_drift(op, F, z2, Minv_tau_eta, out) -> None:
+    """f = F(z) + Gamma z2 + M^-1 tau_eta (11)."""
+    for j in range(6):
+        out[j] = F[j] + op[OBS_GAMMA + j] * z2[j] + Minv_tau_eta[j]
+
+
+def sta_update(op, os, sigma, f, have_f: int) -> None:
+    """One sample of the observer (params ``op``, state ``os``) at the new sigma_k, with the drift ``f`` held
+    over the past sample if ``have_f``; the first sample initialises sigma_hat = sigma, d_hat = 0."""
+    if os[OBS_STARTED] == 0.0 or not have_f:
+        for j in range(6):
+            os[OBS_SIGMA_HAT + j] = sigma[j]
+    elif op[OBS_SCHEME] == 0.0:
+        sta_implicit(op, os, sigma, f)
+    else:
+        sta_explicit(op, os, sigma, f)
+    for j in range(6):
+        os[OBS_SIGMA_PREV + j] = sigma[j]
+    os[OBS_STARTED] = 1.0
+
+
+def sta_implicit(op, os, sigma, f) -> None:
+    h = op[OBS_H]
+    for j in range(6):
+        d = os[OBS_D_HAT + j]
+        k2 = 0.5 * op[OBS_K2 + j]
+        r = os[OBS_SIGMA_HAT + j] + h * (f[j] + d) - sigma[j]
+        band = h * h * k2
+        if abs(r) <= band:
+            err = 0.0
+            sgn = r / band  # the selected element of Sgn(err)
+        else:
+            hk1 = h * op[OBS_K1 + j]
+            xi = 0.5 * (-hk1 + math.sqrt(hk1 * hk1 + 4.0 * (abs(r) - band)))
+            sgn = sign(r)
+            err = sgn * xi * xi
+        os[OBS_D_HAT + j] = d - h * k2 * sgn
+        os[OBS_SIGMA_HAT + j] = sigma[j] + err
+
+
+def sta_explicit(op, os, sigma, f) -> None:
+    n = int(op[OBS_SUBSTEPS])
+    h = op[OBS_H] / n
+    for i in range(n):
+        for j in range(6):
+            prev = os[OBS_SIGMA_PREV + j]
+            measured = prev + (sigma[j] - prev) * (i / n)
+            err = os[OBS_SIGMA_HAT + j] - measured
+            sgn = sign(err)
+            sigma_hat_dot = f[j] - op[OBS_K1 + j] * math.sqrt(abs(err)) * sgn + os[OBS_D_HAT + j]
+            os[OBS_D_HAT + j] = os[OBS_D_HAT + j] - h * op[OBS_K2 + j] * 0.5 * sgn
+            os[OBS_SIGMA_HAT + j] = os[OBS_SIGMA_HAT + j] + h * sigma_hat_dot

@@ -6,6 +6,7 @@ from controller.laws import LAWS, Controller, Gains
 from controller.nominal import NominalModel
 from controller.observer import DEFAULT_L, SCHEMES, StaObserver, resolve_gains
 from fmus.table import TableSlave, Variable, vector
+from plant.native import forced
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
 FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -278,6 +279,8 @@ class StaController(TableSlave):
             controlled=controlled, tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts, delay=int(v["delay"]),
             actuator_tau=float(v["actuator.tau"]),
         )
+        if self.controller.kernel_notice:
+            self.report(self.controller.kernel_notice, "ok" if forced() else "warning")
 
     def gains(self) -> Gains:
         v = self.v

@@ -61,6 +61,7 @@ class Signature:
     errors: dict[str, int] = field(default_factory=dict)
     arrays: dict[str, int] = field(default_factory=dict)  # local arrays and their lengths
     longs: set[str] = field(default_factory=set)  # local integers
+    result: str = "code"  # "double": a function whose ``return x`` is its value (and that raises nothing)
 
 
 def hexfloat(x: float) -> str:
@@ -148,13 +149,15 @@ class _Function:
                 return f"py_{f.id}({args[0]}, {args[1]})"
             if f.id == "float" and len(args) == 1:
                 return f"((double){args[0]})"
+            if f.id == "int" and len(args) == 1:  # of a float: truncates, as C's conversion
+                return f"((long){args[0]})"
             if f.id in _MATH:  # bound as math's own functions in a generated model's namespace
                 return f"{f.id}({', '.join(args)})"
             if f.id in self.names:
                 return f"{self.names[f.id]}({', '.join(args)})"
-            if f.id in self.functions:
+            if f.id in self.functions and self.functions[f.id].result == "double":
                 return f"{f.id}({', '.join(args)})"
-        self.fail(node, "a call outside the kernels' subset")
+        self.fail(node, "a call outside the kernels' subset (a kernel function with an error code is a statement)")
 
     # -- statements -------------------------------------------------------------------------------------
     def declare(self, name: str, node) -> None:
@@ -240,7 +243,9 @@ class _Function:
                     self.fail(s, "a raise of an exception the signature does not map to a code")
                 lines.append(f"{pad}*error_value = {self.expr(exc.args[0])}; return {self.sig.errors[exc.func.id]};")
             elif isinstance(s, ast.Return):
-                if s.value is None:
+                if self.sig.result == "double":
+                    lines.append(f"{pad}return {self.expr(s.value)};")
+                elif s.value is None:
                     lines.append(f"{pad}return 0;")
                 elif isinstance(s.value, ast.List) and self.sig.returns:
                     out = ast.Tuple([ast.Subscript(ast.Name(self.sig.returns), ast.Constant(i))
@@ -248,23 +253,32 @@ class _Function:
                     lines += self.assign(out, ast.Tuple(s.value.elts), s, pad) + [f"{pad}return 0;"]
                 else:
                     self.fail(s, "a return of something other than a list into the signature's array")
+            elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call) and isinstance(s.value.func, ast.Name) \
+                    and self.functions.get(s.value.func.id, Signature({})).result == "code":
+                args = ", ".join([*(self.expr(a) for a in s.value.args), "error_value"])
+                lines.append(f"{pad}{{ const int code_ = {s.value.func.id}({args}); if (code_) return code_; }}")
             elif isinstance(s, ast.Pass):
                 continue
             else:
                 self.fail(s, "a statement outside the kernels' subset")
         return lines
 
+    def prototype(self, prefix: str) -> str:
+        params = [f"{t} {n}" for n, t in self.sig.params.items()]
+        if self.sig.result == "double":
+            return f"{prefix}double {self.fn.name}({', '.join(params)})"
+        return f"{prefix}int {self.fn.name}({', '.join(params + ['double *error_value'])})"
+
     def c(self, prefix: str) -> str:
         body = self.body(self.fn.body, 1)
-        params = [f"{t} {n}" for n, t in self.sig.params.items()] + ["double *error_value"]
         declarations = []
         for name, kind in self.locals.items():
             if kind == "double*":
                 declarations.append(f"    double {name}[{self.sig.arrays[name]}];")
             else:
                 declarations.append(f"    {kind} {name} = 0;")
-        return (f"{prefix}int {self.fn.name}({', '.join(params)}) {{\n" + "\n".join(declarations + body)
-                + "\n    return 0;\n}\n")
+        end = "" if self.sig.result == "double" else "\n    return 0;"
+        return f"{self.prototype(prefix)} {{\n" + "\n".join(declarations + body) + end + "\n}\n"
 
 
 def translate(source: str, signatures: dict[str, Signature], names: dict[str, str] | None = None,
@@ -277,11 +291,11 @@ def translate(source: str, signatures: dict[str, Signature], names: dict[str, st
     missing = set(signatures) - set(functions)
     if missing:
         raise Untranslatable(f"no function {sorted(missing)} in the source")
-    out = []
-    for name, sig in signatures.items():
-        prefix = "__attribute__((visibility(\"default\"))) " if name in exported else "static "
-        out.append(_Function(functions[name], sig, names or {}, signatures).c(prefix))
-    return "\n".join(out)
+    translated = {name: _Function(functions[name], sig, names or {}, signatures) for name, sig in signatures.items()}
+    prefixes = {name: "__attribute__((visibility(\"default\"))) " if name in exported else "static "
+                for name in signatures}
+    prototypes = [f"{f.prototype(prefixes[name])};" for name, f in translated.items()]
+    return "\n".join(prototypes + [""] + [f.c(prefixes[name]) for name, f in translated.items()])
 
 
 # -- the plant's kernel: the RK4 advance of plant/auv.py, one C function per variant of its text --------------

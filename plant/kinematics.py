@@ -13,25 +13,61 @@ import math
 THETA_MAX = math.pi / 2 - 1e-3
 
 
+def rotation(phi: float, theta: float, psi: float, R) -> None:
+    """Body-to-NED rotation J1 into R[0..8], row by row (eq. 49 with the (2,3) element corrected, see SPEC).
+    Written in the subset plant/ccode.py translates: the controller's kernel runs it compiled."""
+    cphi = math.cos(phi)
+    sphi = math.sin(phi)
+    cth = math.cos(theta)
+    sth = math.sin(theta)
+    cpsi = math.cos(psi)
+    spsi = math.sin(psi)
+    R[0] = cpsi * cth
+    R[1] = -spsi * cphi + cpsi * sth * sphi
+    R[2] = spsi * sphi + cpsi * cphi * sth
+    R[3] = spsi * cth
+    R[4] = cpsi * cphi + sphi * sth * spsi
+    R[5] = -cpsi * sphi + spsi * cphi * sth
+    R[6] = -sth
+    R[7] = cth * sphi
+    R[8] = cth * cphi
+
+
+def rates(phi: float, theta: float, T) -> None:
+    """Body angular rates to Euler-angle rates J2 into T[0..8], row by row (eq. 49); singular at +-90 deg."""
+    if not abs(theta) < THETA_MAX:
+        raise SingularAttitudeError(theta)
+    cphi = math.cos(phi)
+    sphi = math.sin(phi)
+    cth = math.cos(theta)
+    tth = math.tan(theta)
+    T[0] = 1.0
+    T[1] = sphi * tth
+    T[2] = cphi * tth
+    T[3] = 0.0
+    T[4] = cphi
+    T[5] = -sphi
+    T[6] = 0.0
+    T[7] = sphi / cth
+    T[8] = cphi / cth
+
+
+def _rows(A) -> tuple:
+    return (A[0], A[1], A[2]), (A[3], A[4], A[5]), (A[6], A[7], A[8])
+
+
 def rotation_rows(phi: float, theta: float, psi: float) -> tuple:
-    """Body-to-NED rotation J1 as three row tuples (eq. 49 with the (2,3) element corrected, see SPEC)."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    return (
-        (cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth),
-        (spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + spsi * cphi * sth),
-        (-sth, cth * sphi, cth * cphi),
-    )
+    """J1 (:func:`rotation`) as three row tuples."""
+    R = [0.0] * 9
+    rotation(phi, theta, psi, R)
+    return _rows(R)
 
 
 def rate_rows(phi: float, theta: float) -> tuple:
-    """Body angular rates to Euler-angle rates J2 as three row tuples (eq. 49); singular at +-90 deg."""
-    if not abs(theta) < THETA_MAX:
-        raise SingularAttitudeError(theta)
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, tth = math.cos(theta), math.tan(theta)
-    return ((1.0, sphi * tth, cphi * tth), (0.0, cphi, -sphi), (0.0, sphi / cth, cphi / cth))
+    """J2 (:func:`rates`) as three row tuples."""
+    T = [0.0] * 9
+    rates(phi, theta, T)
+    return _rows(T)
 
 
 def wrap_angle(a: float) -> float:
