@@ -1,8 +1,11 @@
-"""Speed of the default paper scenario (70 s, RPD, 1,400 communication steps).
+"""Speed of the default paper scenario (70 s, RPD, 1,400 communication steps), compiled models against interpreted.
 
     python benchmarks/cosim_speed.py [--repeat 7] [--fmi 2|3]
 
-Prints, as medians over the repeats with the spread (min..max) as the machine's noise:
+Everything below is measured twice in one run, with the FMUs' compiled kernels and with
+``AUV_COSIM_PURE_PYTHON=1`` (the interpreted models), and printed side by side with their ratio; then
+the step's account for each. It prints, as medians over the repeats with the spread (min..max) as the
+machine's noise:
 the real-time factor through FMI with our master (after loading); the same models called directly in
 one Python loop with no FMI (the FMU classes themselves, constructed in this process); the same SSP
 system in libcosim (FMI 2.0 only: libcosim has no FMI 3.0); the time per communication step split
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -40,12 +44,16 @@ from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario, write_system
 from cosim.ssp import read_ssd
 from fmus.auv_plant_fmu import AuvPlant
+from fmus.build import install_kernels
 from fmus.disturbance_fmu import Disturbance
 from fmus.fmi2 import Fmi2Adapter, Fmi2Slave
 from fmus.sta_controller_fmu import StaController
 from fmus.trajectory_fmu import Trajectory
 from plant.auv import Auv
+from plant.native import PURE_PYTHON
 from plant.parameters import load_vehicle
+
+MODES = {"compiled": "", "interpreted": "1"}  # the value of AUV_COSIM_PURE_PYTHON
 
 # the FMU classes as their slave scripts compose them, here from the source tree
 CLASSES = {name: type(model.__name__, (Fmi2Adapter, model, Fmi2Slave), {})
@@ -299,12 +307,13 @@ def print_profile(profile: dict) -> None:
 
 def fresh_runs(ssd: Path, repeat: int) -> dict[str, list[dict]]:
     """``load`` and ``loop`` seconds of our master and of libcosim on ``ssd``, each run in a fresh process (this
-    script with ``--one``), alternately: what a run pays that nothing before it in its process has loaded."""
+    script with ``--one``, with this process's AUV_COSIM_PURE_PYTHON), alternately: what a run pays that nothing
+    before it in its process has loaded."""
     runs: dict[str, list[dict]] = {"ours": [], "libcosim": []}
     for _ in range(repeat):
         for engine in runs:
             done = subprocess.run([sys.executable, __file__, "--one", engine, str(ssd)], capture_output=True,
-                                  text=True, check=True)
+                                  text=True, check=True, env=dict(os.environ))
             runs[engine].append(json.loads(done.stdout.splitlines()[-1]))
     return runs
 
@@ -319,6 +328,63 @@ def one_run(engine: str, ssd: str) -> None:
     print(json.dumps(timings))
 
 
+NAMES = ("controller", "plant", "trajectory", "disturbance")
+KINDS = ("doStep", "getReal", "setReal")  # the master's names, for either FMI version
+
+
+def measure(ssd: Path, fmi: int, repeat: int, mode: str) -> dict:
+    """Every figure of one mode (MODES), in seconds per run or microseconds per step."""
+    os.environ[PURE_PYTHON] = MODES[mode]  # read by every model as it is initialised
+    system = read_ssd(ssd)
+    steps = int(round(system.stop_time / system.step_size))
+    # untimed runs give the loop times; runs that time every call and model give the split
+    ours, direct, ours_split, direct_split, theirs = [], [], [], [], []
+    for _ in range(repeat):
+        for timed, runs in ((False, ours), (True, ours_split)):
+            t = {}
+            result = run_system(system, timings=t, time_calls=timed)
+            runs.append(t)
+        for timed, runs in ((False, direct), (True, direct_split)):
+            d = {}
+            z = direct_loop(system, d, time_models=timed)
+            runs.append(d)
+            assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
+    for _ in range(max(3, repeat // 2) if fmi == 2 else 0):
+        t = {}
+        run_with_libcosim(ssd, system.stop_time, timings=t)
+        theirs.append(t)
+    us = 1e6 / steps
+
+    def fmi_calls(t, n):
+        return sum(t.get(f"{k}.{n}", 0.0) for k in KINDS)
+
+    model = {n: median([d[f"step.{n}"] for d in direct_split]) * us for n in NAMES}
+    out = {
+        "steps": steps, "z": float(result.data["plant.eta.z"][-1]),
+        "ours": [t["loop"] for t in ours], "direct": [d["loop"] for d in direct],
+        "libcosim": [t["loop"] for t in theirs],
+        "load": [t["load"] for t in ours], "libcosim load": [t["load"] for t in theirs],
+        "model": model, "models": sum(model.values()),
+        "calls": {n: median([fmi_calls(t, n) for t in ours_split]) * us for n in NAMES},
+        "fmi total": median([sum(fmi_calls(t, n) for n in NAMES) for t in ours_split]) * us,
+        "bookkeeping": median([t["loop"] - sum(fmi_calls(t, n) for n in NAMES) for t in ours_split]) * us,
+        "timed loop": median([t["loop"] for t in ours_split]) * us,
+        "profile": profiled_run(system),
+        "fresh": fresh_runs(ssd, max(3, repeat // 2)) if fmi == 2 else {},
+        "alone": model_costs(repeat),
+    }
+    out["step"] = median(out["ours"]) * us
+    out["fmi and master"] = out["step"] - out["models"]  # everything a step costs but the models' own work
+    return out
+
+
+def row(label: str, values: list, fmt: str = "{:.3f}", ratio: bool = True) -> None:
+    """One line of the side-by-side table: compiled, interpreted, interpreted / compiled."""
+    a, b = values
+    cells = "".join(f"{fmt.format(v):>14}" for v in values)
+    print(f"  {label:<62}{cells}" + (f"{b / a:>12.2f}" if ratio and a else ""))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
@@ -328,74 +394,58 @@ def main() -> None:
     if args.one:
         one_run(*args.one)
         return
+    install_kernels()  # the direct loop runs the models from the source tree: their kernels beside them
     scenario = load_scenario("s1_nominal")
     with tempfile.TemporaryDirectory() as tmp:
         ssd = write_system(build_system(scenario, "RPD", ensure_fmus(fmi=args.fmi)), Path(tmp) / "SystemStructure.ssd")
-        system = read_ssd(ssd)
-        steps = int(round(system.stop_time / system.step_size))
-        # untimed runs give the loop times; runs that time every call and model give the split
-        ours, direct, ours_split, direct_split, theirs = [], [], [], [], []
-        for _ in range(args.repeat):
-            for timed, runs in ((False, ours), (True, ours_split)):
-                t = {}
-                result = run_system(system, timings=t, time_calls=timed)
-                runs.append(t)
-            for timed, runs in ((False, direct), (True, direct_split)):
-                d = {}
-                z = direct_loop(system, d, time_models=timed)
-                runs.append(d)
-                assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
-        for _ in range(max(2, args.repeat // 2) if args.fmi == 2 else 0):
-            t = {}
-            run_with_libcosim(ssd, system.stop_time, timings=t)
-            theirs.append(t)
-        profile = profiled_run(system)
-        fresh = fresh_runs(ssd, max(3, args.repeat // 2)) if args.fmi == 2 else {}
-
-    loop = [t["loop"] for t in ours]
-    rtf = system.stop_time / median(loop)
-    print(f"real-time factor: {rtf:.1f} (FMI {args.fmi}.0)")
-    print(f"  through FMI, our master (Jacobi): 70 s simulated in {median(loop):.3f} s of wall time after loading "
-          f"(median of {len(loop)}, spread {spread(loop)} s)")
-    dl = [d["loop"] for d in direct]
-    print(f"  the same models in one Python loop, no FMI: {median(dl):.3f} s (spread {spread(dl)} s); "
-          f"FMI / direct = {median(loop) / median(dl):.2f}")
-    ll = [t["loop"] for t in theirs]
-    if ll:
-        print(f"  the same SSP system in libcosim: {median(ll):.3f} s (spread {spread(ll)} s); "
-              f"ours / libcosim = {median(loop) / median(ll):.2f}; a master that cost nothing beyond the models "
-              f"(the loop above, no FMI) would reach direct / libcosim = {median(dl) / median(ll):.2f}")
-    us = 1e6 / steps
-    names = ["controller", "plant", "trajectory", "disturbance"]
-    model = {n: median([d[f"step.{n}"] for d in direct_split]) for n in names}
-    kinds = ("doStep", "getReal", "setReal")  # the master's names, for either FMI version
-
-    def fmi(t, n):
-        return sum(t.get(f"{k}.{n}", 0.0) for k in kinds)
-
-    calls = {n: median([fmi(t, n) for t in ours_split]) for n in names}
-    fmi_total = median([sum(fmi(t, n) for n in names) for t in ours_split])
-    bookkeeping = median([t["loop"] - sum(fmi(t, n) for n in names) for t in ours_split])
-    print(f"  per communication step ({steps} steps), microseconds, from runs that time every call "
-          f"(their loop: {median([t['loop'] for t in ours_split]) * us:.1f}):")
-    print(f"    FMI calls, excluding the models' own work: {(fmi_total - sum(model.values())) * us:.1f}")
-    for n in names:
-        print(f"    {n}: model {model[n] * us:.1f} (its FMI calls in total: {calls[n] * us:.1f})")
-    print(f"    master bookkeeping (exchange, logging): {bookkeeping * us:.1f}")
-    print(f"    total through FMI, untimed: {median(loop) * us:.1f}")
-    print_profile(profile)
-    print(f"  load and instantiate the four FMUs: ours {median([t['load'] for t in ours]):.3f} s"
-          + (f", libcosim {median([t['load'] for t in theirs]):.3f} s" if theirs else ""))
-    if fresh:
-        total = {engine: [t["load"] + t["loop"] for t in runs] for engine, runs in fresh.items()}
-        load = {engine: median([t["load"] for t in runs]) for engine, runs in fresh.items()}
-        print(f"  loading included, each run in a fresh process (median of {len(total['ours'])}): ours "
-              f"{median(total['ours']):.3f} s (load {load['ours']:.3f} s; spread {spread(total['ours'])} s), libcosim "
-              f"{median(total['libcosim']):.3f} s (load {load['libcosim']:.3f} s; spread {spread(total['libcosim'])} "
-              f"s); ours / libcosim = {median(total['ours']) / median(total['libcosim']):.2f}")
-    print(f"  the models alone, no FMU, microseconds (best of {args.repeat}):")
-    for name, us_per_call in model_costs(args.repeat).items():
-        print(f"    {name}: {us_per_call:.1f}")
+        m = {mode: measure(ssd, args.fmi, args.repeat, mode) for mode in MODES}
+    os.environ.pop(PURE_PYTHON)
+    c, i = m["compiled"], m["interpreted"]
+    assert c["z"] == i["z"], "compiled and interpreted models must give the same numbers"
+    steps = c["steps"]
+    fresh = len(c["fresh"].get("ours", []))
+    print(f"FMI {args.fmi}.0, {steps} steps of 70 s; medians of {args.repeat} (fresh processes: {fresh}), seconds "
+          "unless said")
+    print(f"  {'':<62}{'compiled':>14}{'interpreted':>14}{'ratio':>12}")
+    row("real-time factor through FMI, our master", [70.0 / median(x["ours"]) for x in (c, i)], "{:.1f}")
+    row("our master through FMI, after loading", [median(x["ours"]) for x in (c, i)])
+    row("the same models in one Python loop, no FMI (direct)", [median(x["direct"]) for x in (c, i)])
+    row("FMI / direct", [median(x["ours"]) / median(x["direct"]) for x in (c, i)], "{:.2f}", False)
+    if c["libcosim"]:
+        row("libcosim, after loading (observer logging every real output)", [median(x["libcosim"]) for x in (c, i)])
+        row("ours / libcosim after loading (medians)", [median(x["ours"]) / median(x["libcosim"]) for x in (c, i)],
+            "{:.2f}", False)
+        row("ours / libcosim after loading (best of each)", [min(x["ours"]) / min(x["libcosim"]) for x in (c, i)],
+            "{:.2f}", False)
+        row("direct / libcosim: a master that cost nothing beyond the models",
+            [median(x["direct"]) / median(x["libcosim"]) for x in (c, i)], "{:.2f}", False)
+    if c["fresh"]:
+        for x in (c, i):
+            x["total"] = {e: [t["load"] + t["loop"] for t in runs] for e, runs in x["fresh"].items()}
+        row("fresh process, ours: load + loop (best)", [min(x["total"]["ours"]) for x in (c, i)])
+        row("fresh process, libcosim: load + loop (best)", [min(x["total"]["libcosim"]) for x in (c, i)])
+        row("ours / libcosim with loading (best of each, alternated)",
+            [min(x["total"]["ours"]) / min(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
+        row("ours / libcosim with loading (medians)",
+            [median(x["total"]["ours"]) / median(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
+        row("fresh load of the four FMUs, ours (median)",
+            [median([t["load"] for t in x["fresh"]["ours"]]) for x in (c, i)])
+    row("load and instantiate the four FMUs, in a warm process", [median(x["load"]) for x in (c, i)])
+    print("  per communication step, microseconds:")
+    row("the whole step through FMI, untimed", [x["step"] for x in (c, i)], "{:.1f}")
+    row("the models' own work (direct loop, each model timed)", [x["models"] for x in (c, i)], "{:.1f}")
+    for n in NAMES:
+        row(f"  {n}", [x["model"][n] for x in (c, i)], "{:.1f}")
+    row("FMI path and master: the step less the models", [x["fmi and master"] for x in (c, i)], "{:.1f}")
+    row("  FMI calls less the models' work (timed run)", [x["fmi total"] - x["models"] for x in (c, i)], "{:.1f}")
+    row("  master bookkeeping: exchange, logging (timed run)", [x["bookkeeping"] for x in (c, i)], "{:.1f}")
+    row("models' share of the step", [x["models"] / x["step"] for x in (c, i)], "{:.2f}", False)
+    print("  the models alone, no FMU, microseconds (best of the repeats):")
+    for name in c["alone"]:
+        row(f"  {name}", [x["alone"][name] for x in (c, i)], "{:.1f}")
+    for mode, x in m.items():
+        print(f"{mode} models:")
+        print_profile(x["profile"])
 
 
 if __name__ == "__main__":

@@ -1,17 +1,20 @@
-"""How long the tank distribution takes, and where a run's time goes.
+"""How long the tank distribution takes, and where a run's time goes, with the compiled models and without.
 
-    python benchmarks/tank_time.py [--samples 64] [--workers 2]
+    python benchmarks/tank_time.py [--samples 64] [--workers 2] [--only compiled|interpreted]
 
 Runs ``auv-cosim paper --tank`` at the given size into a temporary folder, as a user would (the local
-Dask cluster's start included), and prints the wall time, the runs per second, and per run the time a
-worker spent loading the four FMUs (its first run) or resetting them (every later one: the instances
-are reused), stepping them, and the rest (analysis and metrics).
+Dask cluster's start included), once with the FMUs' compiled kernels and once with
+``AUV_COSIM_PURE_PYTHON=1`` (the interpreted models), and prints for each the wall time, the runs per
+second, and per run the time a worker spent loading the four FMUs (its first run) or resetting them
+(every later one: the instances are reused), stepping them, and the rest (analysis and metrics); then
+the ratio of the two wall times, and whether both gave the same tank.json.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -19,18 +22,17 @@ from pathlib import Path
 from cosim.api import ensure_fmus
 from cosim.studies.store import Store
 from cosim.studies.tank import load_tank, run_tank
+from plant.native import PURE_PYTHON
+
+MODES = {"compiled": "", "interpreted": "1"}  # the value of AUV_COSIM_PURE_PYTHON in the workers
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--samples", type=int, default=64)
-    p.add_argument("--workers", type=int, default=2)
-    args = p.parse_args()
-    tank = load_tank(samples=args.samples)
-    fmu_dir = ensure_fmus()
+def one(tank, fmu_dir: Path, samples: int, workers: int, mode: str) -> tuple[float, dict]:
+    """Run the distribution with the models ``mode`` runs (MODES); print its account, return (wall, tank.json)."""
+    os.environ[PURE_PYTHON] = MODES[mode]  # the Dask workers are started below, and inherit it
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        run_tank(tank, Path(tmp), fmu_dir=fmu_dir, workers=args.workers, progress=False)
+        run_tank(tank, Path(tmp), fmu_dir=fmu_dir, workers=workers, progress=False)
         wall = time.perf_counter() - start
         rows = []
         for name in tank.scenarios:
@@ -40,7 +42,7 @@ def main() -> None:
         report = json.loads((Path(tmp) / "tank.json").read_text())
     ok = [r for r in rows if r["status"] == "ok"]
     median = sorted(ok, key=lambda r: r["wall_s"])[len(ok) // 2]
-    print(f"tank distribution: {args.samples} draws, {runs} runs ({len(ok)} ok) on {args.workers} workers in "
+    print(f"tank distribution, {mode} models: {samples} draws, {runs} runs ({len(ok)} ok) on {workers} workers in "
           f"{wall:.1f} s ({runs / wall:.2f} runs/s); claims judged: {len(report['claims'])}")
     parts = {"load or reset": "load_s", "stepping": "loop_s"}
     for label, key in parts.items():
@@ -49,6 +51,23 @@ def main() -> None:
     rest = sorted(float(r["wall_s"]) - float(r["load_s"]) - float(r["loop_s"]) for r in ok)
     print(f"  analysis and metrics per run: median {rest[len(rest) // 2] * 1e3:.1f} ms")
     print(f"  a median run: {median['wall_s']:.3f} s in its worker")
+    return wall, report
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=64)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--only", choices=MODES, help="run one of the two")
+    args = p.parse_args()
+    tank = load_tank(samples=args.samples)
+    fmu_dir = ensure_fmus()
+    results = {mode: one(tank, fmu_dir, args.samples, args.workers, mode) for mode in MODES
+               if args.only in (None, mode)}
+    if len(results) == 2:
+        (fast, fast_report), (slow, slow_report) = results["compiled"], results["interpreted"]
+        print(f"interpreted / compiled wall time: {slow / fast:.2f} ({slow:.1f} s / {fast:.1f} s); the same "
+              f"tank.json from both: {fast_report == slow_report}")
 
 
 if __name__ == "__main__":

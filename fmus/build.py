@@ -15,6 +15,7 @@ import html
 import importlib
 import importlib.util
 import json
+import os
 import py_compile
 import shutil
 import subprocess
@@ -193,7 +194,9 @@ def install_kernels(root: str | Path = ROOT) -> list[Path]:
     with tempfile.TemporaryDirectory(prefix="auv_kernels_") as tmp:
         for (_, name, _), library in zip(KERNELS, compile_kernels(Path(tmp), root).values()):
             target = Path(root) / name / library.name
-            shutil.copyfile(library, target)
+            staged = target.with_name(f".{target.name}.{os.getpid()}")
+            shutil.copyfile(library, staged)
+            os.replace(staged, target)  # a new file: a process that has the old one mapped keeps it intact
             paths.append(target)
     return paths
 
