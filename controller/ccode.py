@@ -29,9 +29,10 @@ SIGNATURES = {
     "nominal_bias": (nominal, Signature({"nm": A, "eta": A, "eta_dot": A, "x": A, "out": A})),
     "to_earth": (laws, Signature({"R": A, "phi": "double", "theta": "double", "tau": A, "out": A})),
     "sample": (laws, Signature(
-        dict.fromkeys(("p", "nm", "op", "os", "st", "eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot", "out"), A),
-        errors={"SingularAttitudeError": 1},
-        arrays={"R": 9, "T": 9, **dict.fromkeys(("z1", "z2", "e", "e_dot", "sigma", "f_prev", "bias_z2", "bias_ref",
+        dict.fromkeys(("p", "nm", "op", "os", "st", "inp", "out"), A),
+        errors={"SingularAttitudeError": 1, "InputNotFinite": 2},
+        arrays={"R": 9, "T": 9, **dict.fromkeys(("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot",
+                                                 "z1", "z2", "e", "e_dot", "sigma", "f_prev", "bias_z2", "bias_ref",
                                                  "F", "s", "K_sgn", "tau_eta", "tau_cmd", "tau", "applied",
                                                  "acting", "command", "mean", "minv_acting"), 6)})),
 }

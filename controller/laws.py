@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import ctypes
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from plant.kinematics import SingularAttitudeError, rates, rotation, wrap_angle
-from plant.native import DOUBLES, function, load
+from plant.native import ADDRESS, address, function, load
 
 from .nominal import NominalModel, nominal_bias
 from .observer import (
@@ -85,8 +86,14 @@ BASELINE_CODE = {"PD": 0, "PID": 1, "BS": 2}
 PID_CODE, BS_CODE = 1.0, 2.0
 # state: the PID integral, the command sent last, the lagging actuators' force, the drift held, K_hat, psi
 INTEGRAL, SENT, FORCE, F_PREV, K_HAT, PSI, PSI_SET, F_PREV_SET, STATE = 0, 6, 12, 18, 24, 25, 26, 27, 28
-# outputs
+# inputs and outputs
+ETA, NU, ETA_D, ETA_D_DOT, ETA_D_DDOT, INPUTS = 0, 6, 12, 18, 24, 30
+INPUT_NAMES = ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot")
 TAU, TAU_ETA, ERROR, D_HAT, SIGMA_HAT, K_HAT_OUT, SATURATED, OUTPUTS = 0, 6, 12, 18, 24, 30, 31, 32
+
+
+class InputNotFinite(ValueError):
+    """The input at this index of a sample's inputs is NaN or infinite."""
 
 
 @dataclass
@@ -141,29 +148,27 @@ class Controller:
         if self.actuator_tau > 0.0:  # the lag's exact step over a sample with its input held
             self._decay = math.exp(-self.Ts / self.actuator_tau)
             self._share = self.actuator_tau / self.Ts * (1.0 - self._decay)  # the decaying part's mean
-        self._state = [0.0] * STATE
+        self._state = array("d", [0.0] * STATE)
         self._state[K_HAT] = float(self.gains.K_hat0)
-        self._params = [0.0] * PARAMS
+        self._params = array("d", [0.0] * PARAMS)
+        self._nominal_params = array("d", self.nominal.params())
+        self._out = array("d", [0.0] * OUTPUTS)
         self.retune(self.gains)
         self._bind()
 
     def _bind(self) -> None:
-        """Run the samples compiled where the kernel loads (its arrays then live in C doubles), else
-        interpreted; ``kernel_notice`` says why not, or is empty."""
+        """Run the samples compiled where the kernel loads, else interpreted; ``kernel_notice`` says why
+        not, or is empty. Both work on the same arrays of doubles."""
         library, self.kernel_notice = load(Path(__file__).parent, "controller")
         self._kernel = None
         if library is not None:
-            self._kernel = function(library, "sample", *[DOUBLES] * 11, DOUBLES)
-            self._params, self._state = _doubles(self._params), _doubles(self._state)
-            self._nominal_params = _doubles(self.nominal.params())
-            self.observer.params, self.observer.state = _doubles(self.observer.params), _doubles(self.observer.state)
-        else:
-            self._nominal_params = self.nominal.params()
+            self._kernel = function(library, "sample", *[ADDRESS] * 7, ctypes.POINTER(ctypes.c_double))
+            self._addresses = [address(a) for a in (self._params, self._nominal_params, self.observer.params,
+                                                    self.observer.state, self._state)]
 
-    # pickling (FMU state): the arrays as lists, the kernel bound again when restored
+    # pickling (FMU state): the kernel is bound again when restored
     def __getstate__(self) -> dict:
-        state = {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_nominal_params")}
-        return {**state, "_params": list(self._params), "_state": list(self._state)}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_addresses")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -193,36 +198,47 @@ class Controller:
             self._params[i] = x
 
     def update(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot) -> ControlOutput:
-        inputs = {"eta": eta, "nu": nu, "eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot}
-        for name, values in inputs.items():
-            if not all(map(math.isfinite, values)):
-                raise ValueError(f"input {name} = {[float(x) for x in values]} is not finite")
-        obs = self.observer
-        arrays = (self._params, self._nominal_params, obs.params, obs.state, self._state)
-        if self._kernel is not None:
-            out, error = _OUTPUTS(), ctypes.c_double()
-            if self._kernel(*arrays, *(_SIX(*v) for v in inputs.values()), out, ctypes.byref(error)):
-                raise SingularAttitudeError(error.value)
-        else:
-            out = [0.0] * OUTPUTS
-            sample(*arrays, *([float(x) for x in v] for v in inputs.values()), out)
-        out = out[:]
+        inputs = array("d", [*eta, *nu, *eta_d, *eta_d_dot, *eta_d_ddot])
+        if len(inputs) != INPUTS:
+            raise ValueError(f"a sample takes 6 numbers for each of {', '.join(INPUT_NAMES)}, not {len(inputs)} in all")
+        out = self._out
+        try:
+            if self._kernel is not None:
+                error = ctypes.c_double()
+                code = self._kernel(*self._addresses, address(inputs), address(out), ctypes.byref(error))
+                if code == 1:
+                    raise SingularAttitudeError(error.value)
+                if code == 2:
+                    raise InputNotFinite(int(error.value))
+            else:
+                obs = self.observer
+                sample(self._params, self._nominal_params, obs.params, obs.state, self._state, inputs, out)
+        except InputNotFinite as bad:
+            i = bad.args[0] // 6
+            raise ValueError(f"input {INPUT_NAMES[i]} = {inputs[6 * i:6 * i + 6].tolist()} is not finite") from None
+        out = out.tolist()
         return ControlOutput(out[TAU:TAU + 6], out[TAU_ETA:TAU_ETA + 6], out[ERROR:ERROR + 6], out[D_HAT:D_HAT + 6],
                              out[SIGMA_HAT:SIGMA_HAT + 6], out[K_HAT_OUT], out[SATURATED] != 0.0)
 
 
-_SIX, _OUTPUTS = ctypes.c_double * 6, ctypes.c_double * OUTPUTS
-
-
-def _doubles(values) -> ctypes.Array:
-    return (ctypes.c_double * len(values))(*values)
-
-
-def sample(p, nm, op, os, st, eta, nu, eta_d, eta_d_dot, eta_d_ddot, out) -> None:
+def sample(p, nm, op, os, st, inp, out) -> None:
     """One sample of the observer and the law: parameters ``p``, nominal model ``nm``, observer parameters
-    ``op`` and state ``os``, controller state ``st`` (offsets above); the outputs into ``out``."""
+    ``op`` and state ``os``, controller state ``st``, inputs ``inp`` (offsets above); the outputs into ``out``."""
+    for j in range(INPUTS):
+        if not math.isfinite(inp[j]):
+            raise InputNotFinite(j)
+    eta = [0.0] * 6
+    nu = [0.0] * 6
+    eta_d = [0.0] * 6
+    eta_d_dot = [0.0] * 6
+    eta_d_ddot = [0.0] * 6
     z1 = [0.0] * 6
     for j in range(6):
+        eta[j] = inp[ETA + j]
+        nu[j] = inp[NU + j]
+        eta_d[j] = inp[ETA_D + j]
+        eta_d_dot[j] = inp[ETA_D_DOT + j]
+        eta_d_ddot[j] = inp[ETA_D_DDOT + j]
         z1[j] = eta[j]
     # continuous yaw for the observer, whether or not the plant wraps its heading
     if st[PSI_SET] == 0.0:

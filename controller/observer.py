@@ -30,6 +30,7 @@ condition allows is sqrt(12 L): K2 = 4 L, K1 = sqrt(12 L).
 from __future__ import annotations
 
 import math
+from array import array
 
 SCHEMES = ("implicit", "explicit")
 # Declared bounds on |d'| per DOF (m/s3, rad/s3): above the largest measured in the paper's scenarios
@@ -106,27 +107,25 @@ class StaObserver:
         self.h = h
         self.scheme = scheme
         self.substeps = substeps
-        self.params = [*self.K1, *self.K2, *self.Gamma, float(h), float(SCHEMES.index(scheme)), float(substeps)]
-        self.state = [0.0] * OBS_STATE
+        self.params = array("d", [*self.K1, *self.K2, *self.Gamma, float(h), float(SCHEMES.index(scheme)),
+                                  float(substeps)])
+        self.state = array("d", [0.0] * OBS_STATE)  # resized never: the compiled kernel holds its address
 
     @property
     def sigma_hat(self) -> list[float]:
-        return list(self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6])
+        return self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6].tolist()
 
     @sigma_hat.setter
     def sigma_hat(self, values) -> None:
-        self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6] = [float(x) for x in values]
+        self.state[OBS_SIGMA_HAT:OBS_SIGMA_HAT + 6] = array("d", values)
 
     @property
     def d_hat(self) -> list[float]:
-        return list(self.state[OBS_D_HAT:OBS_D_HAT + 6])
+        return self.state[OBS_D_HAT:OBS_D_HAT + 6].tolist()
 
     @d_hat.setter
     def d_hat(self, values) -> None:
-        self.state[OBS_D_HAT:OBS_D_HAT + 6] = [float(x) for x in values]
-
-    def __getstate__(self) -> dict:
-        return {**self.__dict__, "params": list(self.params), "state": list(self.state)}
+        self.state[OBS_D_HAT:OBS_D_HAT + 6] = array("d", values)
 
     def sigma(self, z1, z2) -> list[float]:
         """The auxiliary variable (10)."""

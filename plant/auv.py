@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from .current import Current, CurrentState
 from .inertia import inverse, mass_matrix_rows
 from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
 from .latency import DelayLine
-from .native import DOUBLES, function, load
+from .native import ADDRESS, address, function, load
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 from .sensors import Measurement, Sensors
 from .tether import Tether
@@ -257,16 +258,22 @@ def native_advance(library: ctypes.CDLL, vehicle: Vehicle, B: float, scale, payl
     M = mass_matrix_rows(vehicle)
     numbers = [float(c) for row in (*M, *inverse(M)) for c in row]
     numbers += model_constants(vehicle, B, scale, payload, tension).values()
-    k = (ctypes.c_double * len(numbers))(*numbers)
-    kernel = function(library, plant_variant(bool(tension), current), DOUBLES, DOUBLES, DOUBLES, ctypes.c_long,
-                      ctypes.c_double, DOUBLES, DOUBLES)
-    State, Force = ctypes.c_double * len(STATE), ctypes.c_double * (8 if current else 6)
-    out, error = State(), ctypes.c_double()
+    k = array("d", numbers)
+    kernel = function(library, plant_variant(bool(tension), current), ADDRESS, ADDRESS, ADDRESS, ctypes.c_long,
+                      ctypes.c_double, ADDRESS, ctypes.POINTER(ctypes.c_double))
+    sizes = len(STATE), 8 if current else 6
+    out, error = array("d", [0.0] * len(STATE)), ctypes.c_double()
+    constants, results = address(k), address(out)
 
     def advance(state, force, n, h):
-        if kernel(k, State(*state), Force(*force), n, h, out, ctypes.byref(error)):
+        x, f = array("d", state), array("d", force)
+        if (len(x), len(f)) != sizes:  # the kernel reads exactly these many
+            raise ValueError(f"state and force of {len(x)} and {len(f)} numbers: the model takes {sizes}")
+        if kernel(constants, address(x), address(f), n, h, results, ctypes.byref(error)):
             raise SingularAttitudeError(error.value)
-        return out[:]
+        return out.tolist()
+
+    advance.constants = k  # kept alive with the function that reads it
 
     return advance
 

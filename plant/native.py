@@ -14,6 +14,7 @@ import ctypes
 import os
 import platform
 import sys
+from array import array
 from pathlib import Path
 
 PURE_PYTHON = "AUV_COSIM_PURE_PYTHON"
@@ -49,11 +50,17 @@ def load(folder: str | Path, kernel: str) -> tuple[ctypes.CDLL | None, str]:
 
 
 def function(library: ctypes.CDLL, name: str, *argtypes):
-    """The kernel's C function ``name`` (int result: 0, or an error code)."""
+    """The kernel's C function ``name`` (int result: 0, or an error code). An array argument is passed as
+    the address of an ``array('d')`` (:func:`address`): cheaper to fill and read than a ctypes array."""
     f = getattr(library, name)
     f.argtypes = argtypes
     f.restype = ctypes.c_int
     return f
 
 
-DOUBLES = ctypes.POINTER(ctypes.c_double)
+def address(values: array) -> int:
+    """Where an ``array('d')``'s doubles are: valid while the array is not resized."""
+    return values.buffer_info()[0]
+
+
+ADDRESS = ctypes.c_void_p
