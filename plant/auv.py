@@ -27,6 +27,9 @@ NU = ("u", "v", "w", "p", "q", "r")
 # A communication step is split into at most this many RK4 sub-steps (about 0.2 s of computing): a
 # longer step or a smaller h is refused rather than left to run unbounded.
 MAX_SUBSTEPS = 10_000
+# A latency is a delay line of that many samples, made at initialisation: bounded like the sub-steps so
+# that no value makes exitInitializationMode run unbounded (1,000 samples are 50 s at 50 ms).
+MAX_LATENCY = 1_000
 _TAU = [f"tau.{d}" for d in DOF_FORCES]
 _W = [f"w.{d}" for d in DOF_FORCES]
 
@@ -91,8 +94,8 @@ class ScenarioPhysics:
         self.payload.validate()
         self.tether.validate()
         for name, k in (("latency.measurement", self.measurement_latency), ("latency.command", self.command_latency)):
-            if not k >= 0:
-                raise ValueError(f"parameter {name} = {k!r} must be a whole number of samples >= 0")
+            if not 0 <= k <= MAX_LATENCY:
+                raise ValueError(f"parameter {name} = {k!r} must be a whole number of samples from 0 to {MAX_LATENCY}")
         self.current.validate()
         if self.thrusters is not None:
             self.thrusters.validate()
