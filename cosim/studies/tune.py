@@ -182,7 +182,12 @@ def aggregate(rows: list[dict], objective: Objective) -> float:
     """The objective's statistic over the rows; a failed run or a missing value counts as infinitely bad."""
     x = [float(r.get(objective.metric, math.nan)) if r["status"] == "ok" else math.inf for r in rows]
     x = [v if math.isfinite(v) else math.inf for v in x]
-    return float(STATISTICS[objective.statistic](np.array(x))) if x else math.inf
+    if not x:
+        return math.inf
+    # a percentile between a value and inf is inf, but numpy's interpolation computes inf - inf there: NaN
+    with np.errstate(invalid="ignore"):
+        value = float(STATISTICS[objective.statistic](np.array(x)))
+    return math.inf if math.isnan(value) else value
 
 
 def dominates(a, b) -> bool:
