@@ -11,6 +11,12 @@ from cosim import clock as clock_module
 from cosim.clock import RealTimeClock, check_rtf
 
 MS = 1_000_000  # ns
+START = 1_000 * 1_000 * MS  # the monotonic clock's reading at the first tick: any, but not 0
+
+
+def exact(expected):
+    """Equal to round-off: the schedule's figures are whole nanoseconds, so a wrong scale of even 1e-9 shows."""
+    return pytest.approx(expected, rel=1e-12, abs=1e-15)
 
 
 class FakeTime:
@@ -18,7 +24,7 @@ class FakeTime:
     long as asked), by the test's ``work``, and by ``per_read`` ns at each read (a spin has to end)."""
 
     def __init__(self, per_read: int = 0):
-        self.now, self.per_read, self.sleeps = 0, per_read, []
+        self.now, self.per_read, self.sleeps = START, per_read, []
 
     def monotonic_ns(self) -> int:
         now = self.now
@@ -66,21 +72,21 @@ def test_catching_up_counts_each_overrun_and_the_late_starts_after_it(fake):
     log, summary = clock.log(start_time=1.0), clock.summary()
     assert log["overrun"].tolist() == [0, 1, 0, 0, 1, 1, 0]
     assert log["late"].tolist() == [0, 0, 1, 0, 0, 1, 1]
-    assert log["lateness_s"] * 1e3 == pytest.approx([0, 0, 30, 0, 0, 70, 30])
-    assert log["compute_s"] * 1e3 == pytest.approx([10, 80, 10, 10, 120, 10, 10])
-    assert log["time"] == pytest.approx(1.0 + 0.05 * np.arange(7))
-    assert log["compute.plant_s"] * 1e3 == pytest.approx([7.5, 60, 7.5, 7.5, 90, 7.5, 7.5])  # not the 0.5 s read
-    assert [s * 1e3 for s in fake.sleeps] == pytest.approx([40, 10, 40, 10])  # to 50, 150, 200, 350 ms
+    assert log["lateness_s"] * 1e3 == exact([0, 0, 30, 0, 0, 70, 30])
+    assert log["compute_s"] * 1e3 == exact([10, 80, 10, 10, 120, 10, 10])
+    assert log["time"] == exact(1.0 + 0.05 * np.arange(7))
+    assert log["compute.plant_s"] * 1e3 == exact([7.5, 60, 7.5, 7.5, 90, 7.5, 7.5])  # not the 0.5 s read
+    assert [s * 1e3 for s in fake.sleeps] == exact([40, 10, 40, 10])  # to 50, 150, 200, 350 ms
     assert summary["steps"] == 7 and summary["overruns"] == 3 and summary["longest_late_run"] == 2
     assert summary["skipped"] == 0 and summary["rtf"] == 1.0 and summary["overrun_policy"] == "catch-up"
-    assert summary["lateness_s"] == pytest.approx({"p50": 0.0, "p99": 0.0676, "max": 0.070})
-    assert summary["compute_s"]["p50"] == pytest.approx(0.010) and summary["compute_s"]["p99"] == pytest.approx(0.1176)
-    assert summary["compute_s"]["max"] == pytest.approx(0.120)
-    assert summary["compute_s"]["components"]["controller"] == pytest.approx({"p50": 0.0025, "p99": 0.0294,
+    assert summary["lateness_s"] == exact({"p50": 0.0, "p99": 0.0676, "max": 0.070})
+    assert summary["compute_s"]["p50"] == exact(0.010) and summary["compute_s"]["p99"] == exact(0.1176)
+    assert summary["compute_s"]["max"] == exact(0.120)
+    assert summary["compute_s"]["components"]["controller"] == exact({"p50": 0.0025, "p99": 0.0294,
                                                                               "max": 0.030})
-    assert summary["drift_s"] == 0.0 and summary["wall_s"] == pytest.approx(0.350)
-    assert clock.worst_lateness == pytest.approx(0.070)
-    assert clock.wall() == pytest.approx(0.350)
+    assert summary["drift_s"] == 0.0 and summary["wall_s"] == exact(0.350)
+    assert clock.worst_lateness == exact(0.070)
+    assert clock.wall() == 0.350
     assert clock.status() == "wall    0.35 s, worst lateness  70.00 ms, 3 overruns"
 
 
@@ -95,10 +101,10 @@ def test_skipping_gives_up_the_missed_deadlines_and_counts_the_drift_they_make(f
     log, summary = clock.log(), clock.summary()
     assert log["overrun"].tolist() == [0, 1, 0, 0, 1, 0, 0] and not log["late"].any()
     assert log["lateness_s"].tolist() == [0.0] * 7
-    assert log["time"] == pytest.approx(0.1 * np.arange(7))
-    assert [s * 1e3 for s in fake.sleeps] == pytest.approx([40, 20, 40, 40, 30, 40, 40])
+    assert log["time"] == exact(0.1 * np.arange(7))
+    assert [s * 1e3 for s in fake.sleeps] == exact([40, 20, 40, 40, 30, 40, 40])
     assert summary["overruns"] == 2 and summary["skipped"] == 3 and summary["longest_late_run"] == 0
-    assert summary["drift_s"] == pytest.approx(0.150) and summary["wall_s"] == pytest.approx(0.500)
+    assert summary["drift_s"] == exact(0.150) and summary["wall_s"] == exact(0.500)
     assert summary["rtf"] == 2.0 and summary["overrun_policy"] == "skip"
 
 
@@ -110,7 +116,7 @@ def test_work_that_ends_on_the_next_deadline_is_no_overrun_and_a_whole_period_la
     paced(clock, fake, [50, 100, 10])
     log, summary = clock.log(), clock.summary()
     assert log["overrun"].tolist() == [0, 1, 0] and not log["late"].any()
-    assert summary["skipped"] == 2 and summary["drift_s"] == pytest.approx(0.100)
+    assert summary["skipped"] == 2 and summary["drift_s"] == exact(0.100)
     catch_up = RealTimeClock(0.05, spin=0.0)
     paced(catch_up, fake, [50, 10])
     assert catch_up.log()["overrun"].tolist() == [0, 0] and catch_up.summary()["overruns"] == 0
@@ -127,16 +133,19 @@ def test_the_clock_sleeps_to_its_spin_margin_then_spins_to_the_deadline(monkeypa
     fake.work(10)
     fake.per_read = 300_000
     clock.tick(1)
-    assert fake.sleeps == [pytest.approx(0.0395)]
-    assert clock.deadlines[1] == 50 * MS and clock.starts[1] - clock.deadlines[1] == 0.1 * MS
+    assert fake.sleeps == [exact(0.0395)]
+    assert clock.deadlines[1] == START + 50 * MS and clock.starts[1] - clock.deadlines[1] == 0.1 * MS
     assert clock.late == [False, False]
     fake.now = clock.deadlines[1] + round(49.7 * MS)  # 0.3 ms before the next deadline
     clock.tick(2)
-    assert len(fake.sleeps) == 1 and clock.starts[2] == clock.deadlines[2] == 100 * MS
-    assert clock.late == [False] * 3 and clock.worst_lateness == pytest.approx(0.0001)
+    assert len(fake.sleeps) == 1 and clock.starts[2] == clock.deadlines[2] == START + 100 * MS
+    assert clock.late == [False] * 3 and clock.worst_lateness == exact(0.0001)
 
 
 def test_no_step_closed_gives_zeros_and_a_clock_that_never_ticked_has_no_wall(fake):
+    """The first tick starts a microsecond after it read the clock (a read takes that long here): with no
+    step closed, there is no drift or wall time to report all the same."""
+    fake.per_read = 1_000
     clock = RealTimeClock(0.05)
     assert clock.wall() == 0.0
     clock.tick(0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -352,10 +353,15 @@ def test_a_failed_or_missing_run_counts_as_infinitely_bad_in_the_objective():
     assert aggregate(ok, Objective("rmse.z", "mean")) == 2.5
     assert aggregate(ok, Objective("rmse.z", "worst")) == 4.0
     assert aggregate(ok, Objective("rmse.z", "p95")) == pytest.approx(3.85)  # index 2.85
-    failed = ok[:3] + [{"status": "failed"}]
+    # a failed run keeps the metrics of its partial log (campaign.run_one): they must not count
+    failed = ok[:3] + [{"status": "failed", "rmse.z": 0.5}]
     assert aggregate(failed, Objective("rmse.z", "worst")) == math.inf
     assert aggregate(failed, Objective("rmse.z", "median")) == 2.5  # one bad run of four moves the median only
-    assert aggregate(ok[:3] + [{"status": "ok", "rmse.z": NAN}], Objective("rmse.z", "p95")) == math.inf
+    nan = ok[:3] + [{"status": "ok", "rmse.z": NAN}]
+    assert aggregate(nan, Objective("rmse.z", "median")) == 2.5  # NaN counts as inf, not as NaN
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the interpolation's inf - inf stays quiet
+        assert aggregate(nan, Objective("rmse.z", "p95")) == math.inf
     assert aggregate(ok[:3] + [{"status": "ok"}], Objective("rmse.z", "worst")) == math.inf
     assert aggregate([], Objective("rmse.z", "median")) == math.inf
 
@@ -368,6 +374,13 @@ def test_best_toml_is_the_front_point_no_worse_than_the_defaults_with_the_smalle
     assert choose(t, [[1.0, 12.0], [1.8, 9.0], [1.9, 6.0]], [2.0, 10.0]) == 2
     assert choose(t, [[1.0, 12.0], [3.0, 11.0]], [2.0, 10.0]) == 0  # 0.5 + 1.2 = 1.7 against 1.5 + 1.1 = 2.6
     assert choose(t, [[2.0, 10.0], [2.0, 10.5]], [2.0, 10.0]) == 0  # equal to the defaults counts as no worse
+    # the defaults' equal (relative sum 2) is chosen over (1, 10.5) (1.55), which is worse in one objective
+    assert choose(t, [[2.0, 10.0], [1.0, 10.5]], [2.0, 10.0]) == 0
+    assert choose(t, [[1.0, 12.0], [1.9, 9.9]], [2.0, 10.0]) == 1  # 1.7 is smaller, but worse than the defaults
+    # relative, not raw: (0.5, 100) is 0.5 + 1 = 1.5 against (1, 60)'s 1 + 0.6 = 1.6 (raw 100.5 against 61)
+    assert choose(t, [[0.5, 100.0], [1.0, 60.0]], [1.0, 100.0]) == 0
+    # and below 1 too: (0.25, 10) 0.5 + 1 = 1.5 against (0.5, 6) 1 + 0.6 = 1.6
+    assert choose(t, [[0.25, 10.0], [0.5, 6.0]], [0.5, 10.0]) == 0
     # a default of 0 or inf is not divided by: the raw value counts
     assert choose(t, [[1.0, 3.0], [2.0, 1.0]], [0.0, math.inf]) == 1
 
