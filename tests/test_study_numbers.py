@@ -422,6 +422,10 @@ def test_fault_success_counts_the_exact_mcnemar_p_and_the_failure_sets_by_hand()
                               {"failed": [2], "rank": 5, "survived": {"PD": 0, "RPD": 2}}]
     assert result["no_law_survives"] == [] and result["failure_sets"] == 2
     assert (result["runs"], result["failed_runs"], result["draws"]) == (12, 1, 2)
+    assert result["campaign"] == "hand" and result["criterion"] == {"rmse.z": 0.02, "emax.z": 0.1}
+    again = analyse(fault_campaign(), fault_rows({"PD": [True, True, False, True, False, "failed"],
+                                                  "RPD": [True, True, True, False, True, True]}))
+    assert again == result  # the bootstrap's intervals too: the same rows give the same report
 
 
 def test_a_one_sided_table_of_discordant_pairs_gives_the_binomial_tail_and_a_set_no_law_survives():
