@@ -11,6 +11,7 @@ import os
 import shutil
 import sys
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 from controller.laws import LAWS
@@ -23,7 +24,9 @@ from .metrics import summarize
 from .observer import analyse, controller_values
 from .results import OutputError, read_csv, update_summary, write_csv
 from .scenario import COMPONENTS, Scenario, ScenarioError, build_system, load_scenario, write_system
+from .scheduling import DEFAULT_PRIORITY, SchedulingRequest
 from .ssp import read_ssd
+from .stream import UdpStream
 
 
 def fmi_versions(spec: int | str | dict = 2) -> dict[str, int]:
@@ -128,11 +131,16 @@ def controlled_dofs(scenario: Scenario) -> list[str]:
 def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Path = "results",
         algorithm: str = "jacobi", fmu_dir: str | Path | None = None, stop_time: float | None = None,
         progress: bool = True, overrides: dict | None = None, fmi: int | str | dict = 2, realtime: bool = False,
-        rtf: float = 1.0, overrun: str = "catch-up") -> dict:
+        rtf: float = 1.0, overrun: str = "catch-up", rt_scheduling: bool = True, rt_priority: int = DEFAULT_PRIORITY,
+        cpu: int | None = None, stream: str | None = None, signals: list[str] | None = None) -> dict:
     """Run one scenario for each law; returns {law: summary entry}. ``fmi`` chooses the FMI version of
     the FMUs, per component if wanted (:func:`fmi_versions`). ``realtime`` paces each run at ``rtf``
     times real time with the ``overrun`` policy (:mod:`cosim.clock`); its timing goes to the entry's
-    ``realtime`` and to ``OUT/<scenario>/realtime/<law>.csv`` and ``.png``.
+    ``realtime`` and to ``OUT/<scenario>/realtime/<law>.csv`` and ``.png``. A paced loop asks for
+    SCHED_FIFO at ``rt_priority``, locked memory and, if given, the CPU ``cpu``, unless ``rt_scheduling`` is
+    false (:mod:`cosim.scheduling`; what it got is in ``realtime.scheduling``). ``stream``
+    (``udp://HOST:PORT``) sends ``signals`` of each step as it is logged, paced or not (:mod:`cosim.stream`;
+    what was sent is in the entry's ``stream``).
 
     Every failure raises :class:`~cosim.errors.CosimError` (or a subclass naming where: ScenarioError,
     SspError, FmuError, OutputError). A bad setup raises before its law runs, with ``result = None``. A
@@ -145,9 +153,7 @@ def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Pa
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if stop_time is not None:
         scenario.stop_time = float(stop_time)
-    pacing = (scenario.step_size, rtf, overrun) if realtime else None
-    if pacing:
-        RealTimeClock(*pacing)  # a bad factor or policy is refused before anything runs
+    pacing = _pacing(scenario.step_size, realtime, rtf, overrun, rt_scheduling, rt_priority, cpu, stream)
     fmu_dir = ensure_fmus(fmu_dir, fmi)
     out = Path(out)
     entries = {}
@@ -155,48 +161,65 @@ def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Pa
         system = build_system(scenario, law, fmu_dir, overrides=overrides, algorithm=algorithm)
         ssd = write_system(system, out / scenario.name / f"{law}.ssd")
         entries[law] = _run_and_write(ssd, out, scenario.name, law, algorithm, progress, controlled_dofs(scenario),
-                                      pacing=pacing)
+                                      pacing=pacing, stream=stream, signals=signals)
     return _raise_failed(scenario.name, entries)
 
 
 def run_file(path: str | Path, out: str | Path = "results", algorithm: str | None = None,
              stop_time: float | None = None, progress: bool = True, realtime: bool = False, rtf: float = 1.0,
-             overrun: str = "catch-up") -> dict:
+             overrun: str = "catch-up", rt_scheduling: bool = True, rt_priority: int = DEFAULT_PRIORITY,
+             cpu: int | None = None, stream: str | None = None, signals: list[str] | None = None) -> dict:
     """Run a system file (``.ssd``, or ``.ssp`` with its FMUs inside) as it is, under the coupling it
     records unless ``algorithm`` says otherwise (:func:`cosim.master.run_system`); returns {law: summary
     entry}, the law being the ``law`` its controller component runs (``system`` if it has none). Results
     land as ``OUT/<system name>/<law>.csv`` and in ``OUT/summary.json``; failures and real time as
-    :func:`run`'s."""
+    :func:`run`'s, and so are scheduling and the stream."""
     system = read_ssd(path)
     algorithm = algorithm or system.algorithm or "jacobi"
-    pacing = (system.step_size, rtf, overrun) if realtime else None
-    if pacing:
-        RealTimeClock(*pacing)
+    pacing = _pacing(system.step_size, realtime, rtf, overrun, rt_scheduling, rt_priority, cpu, stream)
     values = controller_values(system) if any(c.name == "controller" for c in system.components) else {}
     law = LAWS[values["law"]] if values.get("law") in range(len(LAWS)) else "system"
     dofs = [d for d in DOFS if values.get(f"controlled.{d}", d in ("z", "psi"))]
-    entry = _run_and_write(Path(path), Path(out), system.name, law, algorithm, progress, dofs, stop_time, pacing)
+    entry = _run_and_write(Path(path), Path(out), system.name, law, algorithm, progress, dofs, stop_time, pacing,
+                           stream, signals)
     return _raise_failed(system.name, {law: entry})
 
 
+def _pacing(step_size: float, realtime: bool, rtf: float, overrun: str, rt_scheduling: bool, rt_priority: int,
+            cpu: int | None, stream: str | None) -> dict | None:
+    """The clock's arguments for a paced run (None if not paced), checked, with the stream's address, before
+    anything runs."""
+    if stream is not None:
+        UdpStream(stream).close()  # a bad address, or a host that does not resolve
+    if not realtime:
+        return None
+    scheduling = SchedulingRequest(rt_priority, cpu) if rt_scheduling else None
+    pacing = dict(step_size=step_size, rtf=rtf, overrun=overrun, scheduling=scheduling)
+    RealTimeClock(**pacing)  # a bad factor or policy
+    return pacing
+
+
 def _run_and_write(ssd: Path, out: Path, name: str, law: str, algorithm: str, progress: bool, dofs,
-                   stop_time: float | None = None, pacing: tuple | None = None) -> dict:
+                   stop_time: float | None = None, pacing: dict | None = None, stream: str | None = None,
+                   signals: list[str] | None = None) -> dict:
     """Run the system file ``ssd`` (so what is on disk is what ran), paced by a clock made of ``pacing``
-    (step, rtf, overrun) if given, write its log as ``OUT/<name>/<law>.csv`` and its summary entry;
-    returns the entry, ``complete: false`` after a failure midway. After Ctrl-C everything is written,
-    then the interrupt is raised again."""
+    if given and streamed to ``stream`` if given, write its log as ``OUT/<name>/<law>.csv`` and its summary
+    entry; returns the entry, ``complete: false`` after a failure midway. After Ctrl-C everything is
+    written, then the interrupt is raised again."""
     system = read_ssd(ssd)
-    clock = RealTimeClock(*pacing) if pacing else None
+    clock = RealTimeClock(**pacing) if pacing else None
     bar = Progress(f"[{name} {law}]", progress, clock)
     interrupted = None
-    try:
-        result = run_system(system, algorithm=algorithm, stop_time=stop_time, progress=bar, clock=clock)
-    except Interrupted as stop:
-        interrupted, result = stop, stop.result
-    except CosimError as err:
-        if err.result is None:
-            raise
-        result = err.result
+    with UdpStream(stream, signals) if stream else nullcontext() as live:
+        try:
+            result = run_system(system, algorithm=algorithm, stop_time=stop_time, progress=bar, clock=clock,
+                                stream=live)
+        except Interrupted as stop:
+            interrupted, result = stop, stop.result
+        except CosimError as err:
+            if err.result is None:
+                raise
+            result = err.result
     bar.done(result.complete)
     result.data = analyse(result.data, system)
     ours = {"plant.eta.z", "trajectory.eta_d.z"} <= set(result.data.dtype.names)  # the interface's names
@@ -204,6 +227,8 @@ def _run_and_write(ssd: Path, out: Path, name: str, law: str, algorithm: str, pr
     entry.update(complete=result.complete, algorithm=algorithm, stop_time=float(result.data["time"][-1]))
     if not result.complete:
         entry["error"] = result.error
+    if live is not None:
+        entry["stream"] = live.summary()
     if clock is not None:
         from .plots import realtime_figure  # matplotlib only for the runs that draw
 

@@ -40,12 +40,56 @@ def _rtf(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
 
 
+def _live_options(r) -> None:
+    """``run``'s options for real-time scheduling and the live stream (cosim/scheduling.py, cosim/stream.py)."""
+    from .scheduling import DEFAULT_PRIORITY
+
+    r.add_argument("--no-rt-scheduling", action="store_true", help="with --realtime, do not ask for SCHED_FIFO, "
+                   "locked memory or a CPU (asked by default; what the run got is in realtime.scheduling)")
+    r.add_argument("--rt-priority", type=int, default=None, help=f"with --realtime, the SCHED_FIFO priority, 1-99 "
+                   f"(default {DEFAULT_PRIORITY})")
+    r.add_argument("--cpu", type=int, default=None, help="with --realtime, pin the loop to this CPU")
+    r.add_argument("--stream", default=None, metavar="udp://HOST:PORT", help="send each step as one JSON object to "
+                   "this address, as PlotJuggler's UDP server reads it (docs/live-stream.md)")
+    r.add_argument("--signals", default=None, help="with --stream, comma-separated outputs or patterns, e.g. "
+                   "plant.eta.z,controller.d_hat.* (default: eta, eta_d, tau and d_hat of every component)")
+
+
+def _live_arguments(args) -> dict:
+    """The keywords of cosim.api.run for --realtime and the live options, checked against each other."""
+    if not args.realtime and (args.rtf is not None or args.overrun is not None):
+        raise ValueError("--rtf and --overrun pace a run in real time: give --realtime too")
+    scheduling = {"--no-rt-scheduling": args.no_rt_scheduling, "--rt-priority": args.rt_priority is not None,
+                  "--cpu": args.cpu is not None}
+    given = [name for name, on in scheduling.items() if on]
+    if given and not args.realtime:
+        raise ValueError(f"{', '.join(given)}: real-time scheduling is for a paced run: give --realtime too")
+    if args.no_rt_scheduling and len(given) > 1:
+        raise ValueError(f"--no-rt-scheduling with {', '.join(given[1:])}: choose one")
+    if args.signals and not args.stream:
+        raise ValueError("--signals chooses what --stream sends: give --stream too")
+    live = dict(realtime=args.realtime, rtf=args.rtf or 1.0, overrun=args.overrun or OVERRUN_POLICIES[0],
+                rt_scheduling=not args.no_rt_scheduling, cpu=args.cpu, stream=args.stream, signals=_laws(args.signals))
+    return live if args.rt_priority is None else {**live, "rt_priority": args.rt_priority}
+
+
+def _live_report(law: str, entry: dict) -> None:
+    """What the loop ran under and what the stream sent, one line each."""
+    sched = entry.get("realtime", {}).get("scheduling")
+    if sched:
+        print(f"{law}: scheduling {sched['policy']} priority {sched['priority']}, CPU {sched['cpus']}, memory "
+              f"{'locked' if sched['memory_locked'] else 'not locked'}"
+              + (f"; refused: {', '.join(p['what'] for p in sched['refused'])}" if sched["refused"] else ""))
+    if "stream" in entry:
+        st = entry["stream"]
+        print(f"{law}: streamed {st['sent']} messages to {st['url']} ({len(st['signals'])} signals), "
+              f"{st['failed']} failed sends" + (f" ({', '.join(st['errors'])})" if st["errors"] else ""))
+
+
 def cmd_run(args) -> int:
     from .api import run, run_file
 
-    if not args.realtime and (args.rtf is not None or args.overrun is not None):
-        raise ValueError("--rtf and --overrun pace a run in real time: give --realtime too")
-    pacing = dict(realtime=args.realtime, rtf=args.rtf or 1.0, overrun=args.overrun or OVERRUN_POLICIES[0])
+    pacing = _live_arguments(args)
     target = args.system or args.scenario
     try:
         if Path(target).suffix in SYSTEM_FILES:
@@ -72,6 +116,7 @@ def cmd_run(args) -> int:
             late = rt["lateness_s"]
             print(f"{law}: real time x{rt['rtf']:g}: lateness p99 {late['p99'] * 1e3:.3f} ms, max "
                   f"{late['max'] * 1e3:.3f} ms; {rt['overruns']} overruns; drift {rt['drift_s'] * 1e3:.3f} ms")
+        _live_report(law, e)
     print(f"results in {Path(args.out).resolve()}")
     return 1 if failed else 0
 
@@ -234,6 +279,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--overrun", choices=OVERRUN_POLICIES, default=None, help="with --realtime, after a step that "
                    f"ran past the next deadline: {OVERRUN_POLICIES[0]} (default) runs the due steps at once, skip "
                    "gives up the missed deadlines")
+    _live_options(r)
     common(r, "results", "jacobi, or for a system file the one it records")
     r.set_defaults(func=cmd_run)
     pp = sub.add_parser("paper", help="the whole reproduction: scenarios 1-4, every law, figures, Tables 2-5; "

@@ -11,14 +11,25 @@ once, back to back, until the loop is on its schedule again; simulated time neve
 wall clock) or **skips** (``skip``: the deadlines that were missed are given up and the schedule
 moves on by whole periods, so steps stay a period apart but simulated time falls behind by a period
 for each skipped deadline, which is counted). Neither changes a result: every step is computed.
+
+The clock sleeps to shortly before each deadline and busy-waits the rest: at most ``SPIN_S`` and at most
+``SPIN_SHARE`` of a period, whichever is less, and a wake-up that comes early sleeps again. So the busy-wait
+takes at most 2 % of one CPU at any real-time factor, also when the loop runs under ``SCHED_FIFO``, where a
+thread that spins keeps every ordinary process off its CPU (:mod:`cosim.scheduling`, which the loop runs
+under through :meth:`RealTimeClock.running`).
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
+from contextlib import contextmanager
 
 import numpy as np
+
+from .errors import CosimWarning
+from .scheduling import SchedulingRequest, realtime_scheduling, refusal_line
 
 OVERRUN_POLICIES = ("catch-up", "skip")
 # Sleep to this long before a deadline, then spin on the clock. Measured on this machine (50 ms period,
@@ -26,6 +37,7 @@ OVERRUN_POLICIES = ("catch-up", "skip")
 # 1 us late (p99 1 us) for 0.9 % of a core, against 0.1 % for sleep alone. benchmarks/realtime.py
 # measures it again.
 SPIN_S = 0.0005
+SPIN_SHARE = 0.02  # of a period: the bound that holds at a high real-time factor, where the period is short
 
 
 def check_rtf(rtf) -> float:
@@ -38,14 +50,18 @@ def check_rtf(rtf) -> float:
 class RealTimeClock:
     """Paces steps of ``step_size`` simulated seconds at ``rtf`` times real time and records their timing."""
 
-    def __init__(self, step_size: float, rtf: float = 1.0, overrun: str = "catch-up", spin: float = SPIN_S):
+    def __init__(self, step_size: float, rtf: float = 1.0, overrun: str = "catch-up", spin: float = SPIN_S,
+                 scheduling: SchedulingRequest | None = None):
         check_rtf(rtf)
         if overrun not in OVERRUN_POLICIES:
             raise ValueError(f"overrun policy {overrun!r}: choose one of {', '.join(OVERRUN_POLICIES)}")
         if not step_size > 0:
             raise ValueError(f"step size {step_size!r} must be > 0")
-        self.step_size, self.rtf, self.overrun, self.spin_ns = step_size, rtf, overrun, int(spin * 1e9)
+        self.step_size, self.rtf, self.overrun = step_size, rtf, overrun
         self.period_ns = step_size / rtf * 1e9
+        self.spin_ns = int(min(spin * 1e9, SPIN_SHARE * self.period_ns))
+        self.scheduling = scheduling  # what running() asks of the operating system (None: nothing)
+        self.scheduling_record: dict | None = None  # what it got, once running() ran
         self.spent: dict[str, float] = {}  # seconds per component in the current step (the master adds to it)
         self.start_ns = 0
         self.skipped = 0  # deadlines given up under the skip policy
@@ -67,8 +83,8 @@ class RealTimeClock:
         else:
             self._close(k, now)
         deadline = self.start_ns + round((k + self.skipped) * self.period_ns)
-        if deadline - now > self.spin_ns:
-            time.sleep((deadline - now - self.spin_ns) / 1e9)
+        while (left := deadline - time.monotonic_ns()) > self.spin_ns:  # an early wake-up sleeps again
+            time.sleep((left - self.spin_ns) / 1e9)
         while (started := time.monotonic_ns()) < deadline:
             pass
         self.late.append(now > deadline)
@@ -79,6 +95,16 @@ class RealTimeClock:
     def stop(self) -> None:
         """Close the last step begun and wait for the end of its period: a run of N steps lasts N h / rtf."""
         self.tick(len(self.starts))
+
+    @contextmanager
+    def running(self):
+        """The block (the master's loop) runs under the scheduling asked for (:mod:`cosim.scheduling`); what
+        it got is kept for :meth:`summary`, and what was refused is warned of in one line."""
+        with realtime_scheduling(self.scheduling) as record:
+            self.scheduling_record = record
+            if record["refused"]:
+                warnings.warn(refusal_line(record), CosimWarning, stacklevel=3)
+            yield record
 
     def _close(self, k: int, now: int) -> None:
         self.compute.append((now - self.starts[-1]) / 1e9)
@@ -115,7 +141,8 @@ class RealTimeClock:
     def summary(self) -> dict:
         """``summary.json``'s ``realtime`` entry: lateness and compute time percentiles (seconds), overruns,
         the longest run of steps that started late, deadlines skipped, and the drift of the last tick from
-        the unskipped schedule (the run's wall time less its simulated time / rtf)."""
+        the unskipped schedule (the run's wall time less its simulated time / rtf); the bound on the busy-wait
+        before each deadline, and the scheduling the loop ran under (None if not under :meth:`running`)."""
         n = len(self.compute)
         log = self.log()
         longest = run = 0
@@ -131,6 +158,7 @@ class RealTimeClock:
             "overruns": self.overrun_count, "longest_late_run": longest, "skipped": self.skipped,
             "drift_s": (self.starts[end] - self.start_ns - end * self.period_ns) / 1e9 if n else 0.0,
             "wall_s": (self.starts[end] - self.start_ns) / 1e9 if n else 0.0,
+            "spin_s": self.spin_ns / 1e9, "scheduling": self.scheduling_record,
         }
 
     def status(self) -> str:

@@ -19,7 +19,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +28,7 @@ from .clock import RealTimeClock
 from .errors import CosimError, CosimWarning
 from .fmu import FmuError, FmuInstance, file_key, kind
 from .ssp import SspError, System
+from .stream import UdpStream
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 # samples between a controller's command and its acting on the plant, under each algorithm with the
@@ -97,6 +98,7 @@ def run_system(
     time_calls: bool = False,
     reuse: dict | None = None,
     clock: RealTimeClock | None = None,
+    stream: UdpStream | None = None,
 ) -> Result:
     """Run ``system`` from its start to ``stop_time`` (default: its default experiment) and return its
     :class:`Result`. Every failure raises :class:`CosimError` (see :mod:`cosim.errors`): before the
@@ -106,7 +108,9 @@ def run_system(
     ``timings``, if given, receives seconds spent loading (``load``) and in the loop (``loop``); with
     ``time_calls`` also in each FMI call kind per component (``doStep.plant``, ``getReal.plant`` ...),
     for benchmarks; timing every call slows the loop by a few percent. ``clock`` paces the loop in real
-    time and records its timing (:class:`cosim.clock.RealTimeClock`, made with the system's step size).
+    time and records its timing (:class:`cosim.clock.RealTimeClock`, made with the system's step size), the
+    loop running under the scheduling the clock asks for. ``stream`` sends the initial point and each step as
+    it is logged (:class:`cosim.stream.UdpStream`, its signals chosen from the log's columns before the loop).
     Ctrl-C stops the run at the end of a step and raises :class:`Interrupted` with the log so far.
 
     ``algorithm`` defaults to the coupling the system file records (Jacobi if it records none). Run
@@ -158,8 +162,9 @@ def run_system(
             if timings is not None:
                 timings["load"] = time.perf_counter() - start
             start = time.perf_counter()
-            result = _loop(system, instances, algorithm, h, t0, steps, progress, timings if time_calls else None,
-                           interrupted, changes, clock)
+            with clock.running() if clock is not None else nullcontext():
+                result = _loop(system, instances, algorithm, h, t0, steps, progress, timings if time_calls else None,
+                               interrupted, changes, clock, stream)
             if timings is not None:
                 timings["loop"] = time.perf_counter() - start
             if interrupted[0]:
@@ -239,7 +244,7 @@ def _deferred_interrupt():
 
 
 def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interrupted, changes,
-          clock: RealTimeClock | None = None) -> Result:
+          clock: RealTimeClock | None = None, stream: UdpStream | None = None) -> Result:
     order = [c.name for c in system.components]
     out_names = {n: instances[n].names("output") for n in order}
     columns = [f"{n}.{v}" for n in order for v in out_names[n]]
@@ -262,6 +267,10 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
             gather[n] = lambda row, _src=src: [row[i] * f + o for _, i, f, o in _src]
     read = {n: instances[n].reader(out_names[n]) for n in order}
     step = {n: instances[n].stepper(h) for n in order}
+    send = None
+    if stream is not None:
+        stream.bind(columns)
+        send = _timed(stream.send, "stream", clock.spent) if clock is not None else stream.send
     if timings is not None:
         read = {n: _timed(f, f"getReal.{n}", timings) for n, f in read.items()}
         write = {n: _timed(f, f"setReal.{n}", timings) for n, f in write.items()}
@@ -284,6 +293,8 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
     try:
         row = read_row()
         rows.append(row)
+        if send is not None:
+            send(times[0], row)
         for k in range(steps):
             if clock is not None:
                 clock.tick(k)
@@ -305,6 +316,8 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
                     step[n](t)
                     row[span[n]] = read[n]()
             rows.append(row)
+            if send is not None:
+                send(times[k + 1], row)
             if progress is not None:
                 progress(times[k + 1], times[-1])
             if interrupted[0]:

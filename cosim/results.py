@@ -12,6 +12,8 @@ import numpy as np
 
 from .errors import CosimError
 
+FLOAT_FORMAT = "%.17g"  # enough digits that reading back gives the same double; the live stream prints the same
+
 
 class OutputError(CosimError, OSError):
     """Results could not be written; the message names the path."""
@@ -37,7 +39,7 @@ def write_csv(data: np.ndarray, path: str | Path) -> Path:
     """Named columns, 17 significant digits: reading back gives the same doubles, bit for bit."""
     table = np.column_stack([data[n] for n in data.dtype.names])
     buffer = io.StringIO()
-    np.savetxt(buffer, table, fmt="%.17g", delimiter=",", header=",".join(data.dtype.names), comments="")
+    np.savetxt(buffer, table, fmt=FLOAT_FORMAT, delimiter=",", header=",".join(data.dtype.names), comments="")
     return write_atomically(path, buffer.getvalue())
 
 
