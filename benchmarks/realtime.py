@@ -1,7 +1,13 @@
 """Real time side by side: the same 70 s of scenario 2 (RPD) at real-time factor 1 in our master (cosim/clock.py),
-libcosim (``real_time_simulation_enabled``, target 1.0) and ecos (``EcosSimulationRunner.set_real_time_factor(1.0)``).
+with and without the real-time scheduling it asks for (cosim/scheduling.py), libcosim
+(``real_time_simulation_enabled``, target 1.0) and ecos (``EcosSimulationRunner.set_real_time_factor(1.0)``).
 
-    python benchmarks/realtime.py [--stop 70]
+    python benchmarks/realtime.py [--stop 70] [--load N]
+
+``--load N`` runs N CPU-bound processes beside each engine's run (the loaded mode: on a 2-core machine, two
+keep both cores busy). Each spins for a bounded time of its own and is ended by its PID when the engine's run
+is over. Under SCHED_FIFO our loop preempts them (and every other ordinary process on the machine), so its
+figures hold whatever else runs; the other runs share the cores with the load and with whatever else runs.
 
 Every engine runs the same SSD with one more component, a pythonfmu probe that stamps the monotonic clock
 when it is stepped (first in the list, so before the others' work). Each runs in a fresh process of its own,
@@ -16,9 +22,10 @@ one after the other. From the stamps, against the schedule ``first stamp + k h``
 * CPU: the engine process's CPU time over its run (loading included: a few tenths of a second), in % of one
   core.
 
-Our master's own record (summary.json's ``realtime``) is printed beside it, and first the pacing alone, no
-FMUs: sleeping to each deadline against sleeping to 0.5 ms before it and spinning. The figures are this
-machine's at this moment: run it with nothing else running.
+Our master's own record (summary.json's ``realtime``) is printed beside it, with the scheduling it ran under
+and whether its results are bit for bit those of the same system run free (no clock), and first the pacing
+alone, no FMUs: sleeping to each deadline against sleeping to 0.5 ms before it and spinning. The figures are
+this machine's at this moment, with the 1-minute load printed before and after.
 """
 
 from __future__ import annotations
@@ -27,15 +34,19 @@ import argparse
 import json
 import os
 import resource
+import signal
 import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 H = 0.05
+ENGINES = ("ours", "ours-no-rt", "libcosim", "ecos")
+HOG = "import sys, time\nend = time.monotonic() + float(sys.argv[1])\nwhile time.monotonic() < end:\n    pass\n"
 PROBE = '''
 import atexit, json, os, time
 
@@ -72,13 +83,15 @@ def engine_run(engine: str, ssd: Path, stop: float) -> dict:
     before = resource.getrusage(resource.RUSAGE_SELF)
     start = time.monotonic()
     record = None
-    if engine == "ours":
+    if engine.startswith("ours"):
         from cosim.clock import RealTimeClock
         from cosim.master import run_system
+        from cosim.scheduling import SchedulingRequest
         from cosim.ssp import read_ssd
 
-        clock = RealTimeClock(H)
-        run_system(read_ssd(ssd), stop_time=stop, clock=clock)
+        clock = RealTimeClock(H, scheduling=SchedulingRequest() if engine == "ours" else None)
+        data = run_system(read_ssd(ssd), stop_time=stop, clock=clock).data
+        np.save(os.environ["AUV_BENCH_DATA"], data)
         record = clock.summary()
     elif engine == "libcosim":
         from libcosimpy.CosimExecution import CosimExecution
@@ -119,26 +132,46 @@ def from_stamps(stamps: list[int], steps: int) -> dict:
             "median_s": float(np.median(offset))}
 
 
+@contextmanager
+def cpu_load(processes: int, seconds: float):
+    """``processes`` CPU-bound processes, each ending itself after ``seconds`` and ended by its PID on leaving."""
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG, str(seconds)]) for _ in range(processes)]
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            if hog.poll() is None:
+                os.kill(hog.pid, signal.SIGTERM)
+            hog.wait()
+
+
+def load_line() -> str:
+    return f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)"
+
+
 def pacing_alone(ticks: int = 200) -> None:
     from cosim.clock import SPIN_S, RealTimeClock
+    from cosim.scheduling import SchedulingRequest
 
-    for spin in (0.0, SPIN_S):
-        clock = RealTimeClock(H, spin=spin)
-        cpu0 = time.process_time()
-        for k in range(ticks):
-            clock.tick(k)
-        clock.stop()
-        cpu = time.process_time() - cpu0
+    for spin, scheduling in ((0.0, None), (SPIN_S, None), (SPIN_S, SchedulingRequest())):
+        clock = RealTimeClock(H, spin=spin, scheduling=scheduling)
+        with clock.running() as got:
+            cpu0 = time.process_time()  # after locking the memory, which takes CPU time of its own
+            for k in range(ticks):
+                clock.tick(k)
+            clock.stop()
+            cpu = time.process_time() - cpu0
         late = clock.summary()["lateness_s"]
-        print(f"  pacing alone, {'sleep only' if not spin else f'sleep + {spin * 1e3:g} ms spin'}: lateness p50 "
-              f"{late['p50'] * 1e3:.3f} ms, p99 {late['p99'] * 1e3:.3f} ms, max {late['max'] * 1e3:.3f} ms; "
-              f"CPU {cpu / (ticks * H) * 100:.2f} % of a core")
+        print(f"  pacing alone, {'sleep only' if not spin else f'sleep + {spin * 1e3:g} ms spin'} under "
+              f"{got['policy']}: lateness p50 {late['p50'] * 1e3:.3f} ms, p99 {late['p99'] * 1e3:.3f} ms, max "
+              f"{late['max'] * 1e3:.3f} ms; CPU {cpu / (ticks * H) * 100:.2f} % of a core")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop", type=float, default=70.0)
-    parser.add_argument("--engine", choices=("ours", "libcosim", "ecos"), help=argparse.SUPPRESS)
+    parser.add_argument("--load", type=int, default=0, help="CPU-bound processes beside each run (default 0)")
+    parser.add_argument("--engine", choices=ENGINES, help=argparse.SUPPRESS)
     parser.add_argument("--ssd", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.engine:  # a child: one engine
@@ -149,11 +182,15 @@ def main() -> None:
 
     from cosim.api import ensure_fmus
     from cosim.ecos import Sandbox
+    from cosim.master import run_system
     from cosim.scenario import build_system, load_scenario, write_system
-    from cosim.ssp import Component
+    from cosim.ssp import Component, read_ssd
 
-    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
-    pacing_alone()
+    print(load_line())
+    with cpu_load(args.load, 60.0):
+        if args.load:
+            print(f"with {args.load} CPU-bound processes beside:")
+        pacing_alone()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         (tmp / "clock_probe.py").write_text(PROBE)
@@ -163,13 +200,18 @@ def main() -> None:
         system = build_system(scenario, "RPD", ensure_fmus())
         system.components.insert(0, Component("probe", str(probe)))
         ssd = write_system(system, tmp / "system" / "SystemStructure.ssd")
+        free = run_system(read_ssd(ssd), stop_time=args.stop).data
         with Sandbox() as sandbox:  # ecos's leaks stay in here; the others do not mind
-            for engine in ("ours", "libcosim", "ecos"):
+            for engine in ENGINES:
                 log = tmp / f"{engine}.json"
                 sandbox.env["AUV_PROBE_LOG"] = str(log)
-                child = sandbox.start([sys.executable, str(Path(__file__).resolve()), "--engine", engine, "--ssd",
-                                       str(ssd), "--stop", str(args.stop)], stdout=subprocess.PIPE, text=True)
-                out, _ = child.communicate()
+                sandbox.env["AUV_BENCH_DATA"] = str(tmp / f"{engine}.npy")
+                print(f"{engine}: {load_line()} before the run, {args.load} CPU-bound processes beside it")
+                with cpu_load(args.load, args.stop * 2 + 120):  # ended as soon as the run is, by PID
+                    child = sandbox.start([sys.executable, str(Path(__file__).resolve()), "--engine", engine,
+                                           "--ssd", str(ssd), "--stop", str(args.stop)], stdout=subprocess.PIPE,
+                                          text=True)
+                    out, _ = child.communicate()
                 if child.returncode != 0:
                     print(f"{engine}: failed (exit {child.returncode})")
                     continue
@@ -187,7 +229,14 @@ def main() -> None:
                           f"{r['lateness_s']['p99'] * 1e3:.3f} ms, max {r['lateness_s']['max'] * 1e3:.3f} ms; compute "
                           f"p99 {r['compute_s']['p99'] * 1e3:.3f} ms, max {r['compute_s']['max'] * 1e3:.3f} ms; "
                           f"{r['overruns']} overruns; drift {r['drift_s'] * 1e3:.3f} ms")
-    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min)")
+                    s = r["scheduling"]
+                    paced = np.load(tmp / f"{engine}.npy")
+                    same = all(np.array_equal(paced[c], free[c]) for c in free.dtype.names)
+                    print(f"{'':9s} ran under {s['policy']} priority {s['priority']}, memory "
+                          f"{'locked' if s['memory_locked'] else 'not locked'}"
+                          + (f", refused {[p['what'] for p in s['refused']]}" if s["refused"] else "")
+                          + f"; results {'bit for bit' if same else 'NOT'} those of the free run")
+    print(load_line())
 
 
 if __name__ == "__main__":
