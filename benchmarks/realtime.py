@@ -38,6 +38,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -90,9 +91,10 @@ def engine_run(engine: str, ssd: Path, stop: float) -> dict:
         from cosim.ssp import read_ssd
 
         clock = RealTimeClock(H, scheduling=SchedulingRequest() if engine == "ours" else None)
+        waits = watch_ticks(clock)
         data = run_system(read_ssd(ssd), stop_time=stop, clock=clock).data
         np.save(os.environ["AUV_BENCH_DATA"], data)
-        record = clock.summary()
+        record = {**clock.summary(), "late_steps": late_steps(clock, waits)}
     elif engine == "libcosim":
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -120,6 +122,37 @@ def engine_run(engine: str, ssd: Path, stop: float) -> dict:
     after = resource.getrusage(resource.RUSAGE_SELF)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"cpu_s": cpu, "wall_s": wall, "steps": steps, "record": record}
+
+
+def steal_ms() -> float:
+    """CPU time the hypervisor gave to others while this machine's CPUs wanted it (/proc/stat), ms, all CPUs."""
+    with open("/proc/stat") as f:
+        return int(f.readline().split()[8]) * 1000 / os.sysconf("SC_CLK_TCK")
+
+
+def watch_ticks(clock) -> list:
+    """Around each of the clock's ticks: how long the loop's thread waited on this machine's run queue
+    (/proc/.../schedstat: runnable, not running), and the steal meanwhile. Which of the two a late step
+    had says whether this kernel kept the loop from its CPU or the hypervisor took the CPU away."""
+    path, tick, waits = f"/proc/self/task/{threading.get_native_id()}/schedstat", clock.tick, []
+
+    def queued_ns() -> int:
+        with open(path) as f:
+            return int(f.read().split()[1])
+
+    def watched(k: int) -> None:
+        before, steal = queued_ns(), steal_ms()
+        tick(k)
+        waits.append(((queued_ns() - before) / 1e6, steal_ms() - steal))
+
+    clock.tick = watched
+    return waits
+
+
+def late_steps(clock, waits: list, over: float = 1e-4) -> list:
+    """The steps that started more than ``over`` seconds late: ms late, ms on the run queue, ms of steal."""
+    late = clock.log()["lateness_s"]
+    return [(round(late[k] * 1e3, 3), round(waits[k][0], 3), waits[k][1]) for k in np.flatnonzero(late > over)]
 
 
 def from_stamps(stamps: list[int], steps: int) -> dict:
@@ -207,11 +240,13 @@ def main() -> None:
                 sandbox.env["AUV_PROBE_LOG"] = str(log)
                 sandbox.env["AUV_BENCH_DATA"] = str(tmp / f"{engine}.npy")
                 print(f"{engine}: {load_line()} before the run, {args.load} CPU-bound processes beside it")
+                steal = steal_ms()
                 with cpu_load(args.load, args.stop * 2 + 120):  # ended as soon as the run is, by PID
                     child = sandbox.start([sys.executable, str(Path(__file__).resolve()), "--engine", engine,
                                            "--ssd", str(ssd), "--stop", str(args.stop)], stdout=subprocess.PIPE,
                                           text=True)
                     out, _ = child.communicate()
+                steal = steal_ms() - steal
                 if child.returncode != 0:
                     print(f"{engine}: failed (exit {child.returncode})")
                     continue
@@ -236,6 +271,13 @@ def main() -> None:
                           f"{'locked' if s['memory_locked'] else 'not locked'}"
                           + (f", refused {[p['what'] for p in s['refused']]}" if s["refused"] else "")
                           + f"; results {'bit for bit' if same else 'NOT'} those of the free run")
+                    late = r["late_steps"]
+                    queued, stolen = sum(q < 0.1 for _, q, _ in late), sum(st > 0 for _, _, st in late)
+                    print(f"{'':9s} {len(late)} steps over 0.1 ms late, {queued} of them with less than 0.1 ms on this "
+                          f"machine's run queue and {stolen} with "
+                          f"steal during their wait; the worst (ms late, ms queued, ms steal): "
+                          f"{sorted(late, reverse=True)[:5]}")
+                print(f"{'':9s} steal during the run: {steal:.0f} ms of the {os.cpu_count()} CPUs' time")
     print(load_line())
 
 
