@@ -161,7 +161,10 @@ def _fifo_allowed() -> str:
     return "" if probe.returncode == 0 else f"this machine refuses SCHED_FIFO even to root: {probe.stderr.strip()}"
 
 
-@pytest.mark.skipif(bool(_fifo_allowed()), reason=_fifo_allowed() or "-")
+FIFO_REFUSED = _fifo_allowed()
+
+
+@pytest.mark.skipif(bool(FIFO_REFUSED), reason=FIFO_REFUSED or "SCHED_FIFO is granted here")
 def test_granted_scheduling_is_recorded_and_undone_after_the_loop(fmu_dir, tmp_path, capsys, free_run):
     """As root: the loop runs under SCHED_FIFO at the priority asked, on the CPU asked, memory locked; no step
     overruns; and afterwards this process is as it was (policy, CPUs, no memory locked), the results are the
