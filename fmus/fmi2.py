@@ -36,8 +36,8 @@ class Fmi2Adapter:
             getter=lambda n=row.name: self.v[n], setter=lambda x, n=row.name: self.v.__setitem__(n, x), **extra))
 
     def emit(self, msg: str, level: str) -> None:
-        # pythonfmu hands the text to the FMI logger as a printf format: a literal % must be doubled
-        self.log(msg.replace("%", "%%"), Fmi2Status[level])
+        # the loader shim passes the text on as it is, never as a printf format (fmus/loader_fmi2.c, relay)
+        self.log(msg, Fmi2Status[level])
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start(start_time)

@@ -25,6 +25,8 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -47,7 +49,8 @@
 static const char *const PREFIXES[] = {MULTIARCH, "/usr/lib64", "/usr/lib", "/usr/local/lib"};
 void *real = NULL;
 char problem[4096] = "";
-static int live = 0; /* instances not yet freed */
+static int live = 0; /* instances not yet freed, changed atomically (and under `lifecycle`) */
+static pthread_mutex_t lifecycle = PTHREAD_MUTEX_INITIALIZER;
 static wchar_t home[4096];
 
 static void *try_open(const char *name) { return dlopen(name, RTLD_NOW | RTLD_GLOBAL); }
@@ -143,14 +146,18 @@ static int start_python(void) {
 
 static void resolve_python(void);
 
-int load(void) {
-    if (real) return 1;
-    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized") && !start_python()) return 0;
+/* Two host threads making a process's first instances at once would otherwise both start Python (or one use
+ * it half started): "Fatal Python error ... preinitialized", or a corrupt heap. */
+static pthread_once_t loading = PTHREAD_ONCE_INIT;
+static int loaded = 0;
+
+static void load_once(void) {
+    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized") && !start_python()) return;
     resolve_python();
     Dl_info self;
     if (!dladdr((void *)&load, &self) || !self.dli_fname) {
         snprintf(problem, sizeof problem, "cannot locate the FMU's own binary");
-        return 0;
+        return;
     }
     char path[4096];
     snprintf(path, sizeof path, "%s", self.dli_fname);
@@ -159,9 +166,15 @@ int load(void) {
     real = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!real) {
         snprintf(problem, sizeof problem, "cannot load %s: %s", path, dlerror());
-        return 0;
+        return;
     }
-    return 1;
+    loaded = 1;
+}
+
+/* A failed load is not retried: its `problem` stays the answer for the process. */
+int load(void) {
+    pthread_once(&loading, load_once);
+    return loaded;
 }
 
 int slave_present(const char *resources) {
@@ -185,10 +198,13 @@ int slave_present(const char *resources) {
     return 0;
 }
 
-void instance_born(void) { live++; }
+void lifecycle_lock(void) { pthread_mutex_lock(&lifecycle); }
+void lifecycle_unlock(void) { pthread_mutex_unlock(&lifecycle); }
+
+void instance_born(void) { __atomic_add_fetch(&live, 1, __ATOMIC_ACQ_REL); }
 
 void instance_freed(void) {
-    if (--live == 0) {
+    if (__atomic_sub_fetch(&live, 1, __ATOMIC_ACQ_REL) == 0) {
         void (*release)(void) = (void (*)(void))dlsym(real, "finalizePythonInterpreter");
         if (release) release();
     }
@@ -251,7 +267,15 @@ static struct {
     long (*as_long)(void *);
     void (*decref)(void *);
     void *(*occurred)(void);
-    void (*print)(void);
+    void (*fetch)(void **, void **, void **);
+    void (*normalize)(void **, void **, void **);
+    int (*set_traceback)(void *, void *);
+    void (*clear)(void);
+    void *(*import)(const char *);
+    void *(*attribute)(void *, const char *);
+    void *(*text)(const char *);
+    void *(*join)(void *, void *);
+    const char *(*utf8)(void *, long *);
 } py;
 
 static void resolve_python(void) {
@@ -263,22 +287,71 @@ static void resolve_python(void) {
     py.as_long = (long (*)(void *))dlsym(RTLD_DEFAULT, "PyLong_AsLong");
     py.decref = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_DecRef");
     py.occurred = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyErr_Occurred");
-    py.print = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Print");
+    py.fetch = (void (*)(void **, void **, void **))dlsym(RTLD_DEFAULT, "PyErr_Fetch");
+    py.normalize = (void (*)(void **, void **, void **))dlsym(RTLD_DEFAULT, "PyErr_NormalizeException");
+    py.set_traceback = (int (*)(void *, void *))dlsym(RTLD_DEFAULT, "PyException_SetTraceback");
+    py.clear = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    py.import = (void *(*)(const char *))dlsym(RTLD_DEFAULT, "PyImport_ImportModule");
+    py.attribute = (void *(*)(void *, const char *))dlsym(RTLD_DEFAULT, "PyObject_GetAttrString");
+    py.text = (void *(*)(const char *))dlsym(RTLD_DEFAULT, "PyUnicode_FromString");
+    py.join = (void *(*)(void *, void *))dlsym(RTLD_DEFAULT, "PyUnicode_Join");
+    py.utf8 = (const char *(*)(void *, long *))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8AndSize");
     py.ready = py.ensure && py.release && py.from_double && py.call && py.as_long && py.decref && py.occurred &&
-               py.print;
+               py.fetch && py.normalize && py.set_traceback && py.clear && py.import && py.attribute && py.text &&
+               py.join && py.utf8;
 }
 
-int table_step(const Table *table, double t, double h) {
+/* The pending exception's traceback as traceback.format_exception gives it, into `why`; the exception is
+ * cleared. Not PyErr_Print: it ends the process on SystemExit (Py_Exit), runs a Python host's sys.excepthook
+ * and keeps the traceback, with the instance's frames, in sys.last_traceback past fmi2FreeInstance. An
+ * exception raised while formatting (a __str__ that raises, SystemExit included) is cleared too, and `why`
+ * then names the exception's type alone. */
+static void format_exception(char *why, size_t size) {
+    void *type = NULL, *value = NULL, *tb = NULL;
+    py.fetch(&type, &value, &tb);
+    py.normalize(&type, &value, &tb);
+    snprintf(why, size, "an exception that could not be formatted");
+    void *module = py.import("traceback");
+    void *format = module ? py.attribute(module, "format_exception") : NULL;
+    if (value && tb) py.set_traceback(value, tb);
+    void *lines = format && value ? py.call(format, value, NULL) : NULL;
+    void *empty = lines ? py.text("") : NULL;
+    void *joined = empty ? py.join(empty, lines) : NULL;
+    const char *text = joined ? py.utf8(joined, NULL) : NULL;
+    if (text) {
+        snprintf(why, size, "%s", text);
+    } else if (type) {
+        py.clear();
+        void *name = py.attribute(type, "__qualname__");
+        const char *n = name ? py.utf8(name, NULL) : NULL;
+        if (n) snprintf(why, size, "%s (its text could not be formatted)", n);
+        py.decref(name);
+    }
+    py.clear();
+    void *held[] = {joined, empty, lines, format, module, tb, value, type};
+    for (size_t i = 0; i < sizeof held / sizeof held[0]; i++) py.decref(held[i]); /* Py_DecRef takes NULL */
+    py.clear(); /* a destructor run by those releases may raise too */
+    size_t end = strlen(why);
+    while (end && why[end - 1] == '\n') why[--end] = '\0';
+}
+
+int table_step(const Table *table, double t, double h, char *why, size_t size) {
     if (!table->step || !py.ready) return STEP_UNAVAILABLE;
     int gil = py.ensure();
-    void *time = py.from_double(t), *size = py.from_double(h);
-    void *result = time && size ? py.call(table->step, time, size, NULL) : NULL;
+    void *time = py.from_double(t), *length = py.from_double(h);
+    void *result = time && length ? py.call(table->step, time, length, NULL) : NULL;
     long outcome = result ? py.as_long(result) : STEP_RAISED;
-    if (result) py.decref(result);
-    if (time) py.decref(time);
-    if (size) py.decref(size);
-    if (py.occurred()) py.print(); /* nothing may cross FMI: the host reads the traceback on stderr */
-    if (outcome < STEP_DONE || outcome > STEP_REFUSED) outcome = STEP_RAISED;
+    py.decref(result);
+    py.decref(time);
+    py.decref(length);
+    if (py.occurred()) {
+        format_exception(why, size);
+        fprintf(stderr, "doStep at t = %.17g s: the model's Python raised:\n%s\n", t, why);
+        outcome = STEP_RAISED;
+    } else if (outcome < STEP_DONE || outcome > STEP_REFUSED) {
+        snprintf(why, size, "the model's step gave no outcome of a doStep (%ld)", outcome);
+        outcome = STEP_RAISED;
+    }
     py.release(gil);
     return (int)outcome;
 }
@@ -294,6 +367,14 @@ int table_allows(const Table *table, int kind, int settable, const unsigned int 
     return 1;
 }
 
+size_t table_bad_integer(const Table *table, const unsigned int vr[], size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        double x = table->values[vr[i]];
+        if (!(x >= -2147483648.0 && x <= 2147483647.0) || x != floor(x)) return i; /* NaN fails the first */
+    }
+    return n;
+}
+
 void table_free(Table *table) {
     free(table->values);
     table->values = NULL;
@@ -301,4 +382,4 @@ void table_free(Table *table) {
     table->step = NULL;
 }
 
-int escalate(int returned, int logged) { return (logged == 1 || logged == 3) && logged > returned ? logged : returned; }
+int escalate(int returned, int logged) { return logged != 2 && logged > returned ? logged : returned; }

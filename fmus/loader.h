@@ -7,12 +7,16 @@
 extern void *real;        /* the runtime's binary, once load() succeeded */
 extern char problem[4096]; /* why load() failed */
 
-/* Bring Python (unless the host has it) and open the runtime's binary; 0 with `problem` set on failure. */
+/* Bring Python (unless the host has it) and open the runtime's binary, once per process whatever the threads
+ * calling it; 0 with `problem` set on failure. */
 int load(void);
 /* Whether the slave script that <resources>/slavemodule.txt names can be read; 0 with `problem` set if
  * not. Both runtimes' binaries then call a NULL class and crash the host, so the shim refuses first. */
 int slave_present(const char *resources);
-/* Count instances, so the runtime's Python state is released with the last one. */
+/* Count instances, so the runtime's Python state is released with the last one. The runtime's instantiation
+ * and freeing (and that release) run one at a time, under lifecycle_lock, whatever the host's threads do. */
+void lifecycle_lock(void);
+void lifecycle_unlock(void);
 void instance_born(void);
 void instance_freed(void);
 
@@ -29,8 +33,9 @@ int logging_wanted(const Logging *logging, int status, const char *category);
 /* 0 if memory ran out */
 int logging_set(Logging *logging, int on, size_t n, const char *const categories[]);
 void logging_forget(Logging *logging);
-/* the status a call returns: the worse of what the runtime returned and a warning or error it logged */
+/* the status a call returns: the worse of what the runtime returned and a warning, error or fatal it logged */
 int escalate(int returned, int logged);
+enum { FATAL = 4 }; /* the status after which an instance refuses every call but free, in both FMI versions */
 
 /* The variable table an instance shares with its Python (fmus/table.py, class Values): one double per
  * value reference, then one access code per value reference, which Python keeps current: the variable's
@@ -52,6 +57,9 @@ typedef struct {
 void table_expect(Table *table);
 /* Whether every one of `vr` is a variable of `kind` (and, for `settable`, may be set by the shim now). */
 int table_allows(const Table *table, int kind, int settable, const unsigned int vr[], size_t n);
+/* The first of `vr` (allowed as INTEGER) whose value is not a finite whole number in the range of a 32-bit
+ * Integer, which no conversion may read (undefined behaviour in C); n if none. */
+size_t table_bad_integer(const Table *table, const unsigned int vr[], size_t n);
 void table_free(Table *table);
 /* Copy the values of `vr` out of the table into `v`, each converted by `value`, an expression of the double
  * `x`; or into the table from `v`, each converted from the `T` `x`. */
@@ -67,8 +75,10 @@ void table_free(Table *table);
     }
 /* A doStep made by calling the instance's Python directly, past the runtime: STEP_DONE, STEP_LOGGED (done, and
  * messages wait in the runtime's queue), STEP_REFUSED (refused or failed, the reason among those messages),
- * STEP_RAISED (the Python raised, printed on stderr); or STEP_UNAVAILABLE, when the call is the runtime's. */
+ * STEP_RAISED (an exception escaped the model's handlers: it is formatted into `why` and on stderr, and
+ * cleared; SystemExit and KeyboardInterrupt too, which never reach the host); or STEP_UNAVAILABLE, when the
+ * call is the runtime's. */
 enum { STEP_UNAVAILABLE = -1, STEP_DONE = 0, STEP_LOGGED = 1, STEP_REFUSED = 2, STEP_RAISED = 3 };
-int table_step(const Table *table, double t, double h);
+int table_step(const Table *table, double t, double h, char *why, size_t size);
 
 #endif

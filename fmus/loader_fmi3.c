@@ -16,8 +16,11 @@
  * - Its fmi3DoStep never writes eventHandlingNeeded and earlyReturn: the shim sets them to false.
  *
  * Gets and sets of scalars the instance's shared table allows are answered here, and doSteps call the
- * instance's Python directly (loader.h, Table).
+ * instance's Python directly (loader.h, Table). The shim's guarantees to a host are those of the FMI 2.0 half
+ * (docs/shim.md), and a get or set whose nValues is not its nValueReferences (every variable here is a
+ * scalar) is refused with fmi3Error: pythonfmu3 would answer fmi3OK and leave a Python exception pending.
  */
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -38,6 +41,8 @@ typedef struct {
     fmi3Status worst;              /* the worst status logged during the current call */
     Logging logging;               /* what the host asked to be logged */
     Table table;                   /* shared with the instance's Python */
+    int fatal;                     /* a Fatal was returned: only fmi3FreeInstance is still answered */
+    char *failure;                 /* why the instance's steps are refused (an exception escaped a step), or NULL */
 } Instance;
 
 static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
@@ -47,23 +52,45 @@ static void relay(fmi3InstanceEnvironment env, fmi3Status status, fmi3String cat
         in->log(in->env, status, category, message ? message : "");
 }
 
+/* A contract violation answered here, with the reason (a format of the shim's own) logged. */
+__attribute__((format(printf, 3, 4))) static fmi3Status refuse(Instance *in, const char *call, const char *why, ...) {
+    char text[1024];
+    int length = snprintf(text, sizeof text, "%s: ", call);
+    va_list args;
+    va_start(args, why);
+    vsnprintf(text + length, sizeof text - (size_t)length, why, args);
+    va_end(args);
+    in->worst = fmi3OK;
+    relay(in, fmi3Error, "logStatusError", text);
+    return fmi3Error;
+}
+
+/* What a call returns: `status`, raised to the worst logged during it; a Fatal is kept. */
+static fmi3Status outcome(Instance *in, fmi3Status status) {
+    status = (fmi3Status)escalate(status, in->worst);
+    if (status == fmi3Fatal) in->fatal = 1;
+    return status;
+}
+
 #define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
 /* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
 #define FORWARDING(name, args)                                                       \
     {                                                                                \
         Instance *in = (Instance *)c;                                                \
         if (!in) return fmi3Error;                                                   \
+        if (in->fatal) return fmi3Fatal;                                             \
         RESOLVE(name);                                                               \
         if (!f) return fmi3Error;                                                    \
         in->worst = fmi3OK;                                                          \
         fmi3Status status = f args;                                                  \
-        return (fmi3Status)escalate(status, in->worst);                              \
+        return outcome(in, status);                                                  \
     }
 #define FORWARD(name, params, args) EXPORT fmi3Status name params FORWARDING(name, args)
 /* answer a call this FMU does not support, saying so */
 #define REFUSE(name, params, why)                                                    \
     EXPORT fmi3Status name params {                                                  \
         Instance *in = (Instance *)c;                                                \
+        if (in && in->fatal) return fmi3Fatal;                                       \
         if (in && in->log) in->log(in->env, fmi3Error, "logStatusError", #name ": " why); \
         return fmi3Error;                                                            \
     }
@@ -90,16 +117,18 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3Str
     in->env = env;
     in->log = logMessage;
     in->logging.on = loggingOn;
+    lifecycle_lock();
     table_expect(&in->table);
     in->inner = f(instanceName, instantiationToken, resourcePath, visible, fmi3True, eventModeUsed,
                   earlyReturnAllowed, required, nRequired, in, relay, NULL);
     table_expect(NULL);
+    if (in->inner) instance_born();
+    lifecycle_unlock();
     if (!in->inner) {
         table_free(&in->table);
         free(in);
         return NULL;
     }
-    instance_born();
     return in;
 }
 
@@ -135,16 +164,20 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
     Instance *in = (Instance *)c;
     if (!in || !real) return;
     RESOLVE(fmi3FreeInstance);
+    lifecycle_lock();
     if (f) f(in->inner);
+    instance_freed();
+    lifecycle_unlock();
     logging_forget(&in->logging);
     table_free(&in->table);
+    free(in->failure);
     free(in);
-    instance_freed();
 }
 
 EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[]) {
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
+    if (in->fatal) return fmi3Fatal;
     return logging_set(&in->logging, on, n, cat) ? fmi3OK : fmi3Error;
 }
 
@@ -153,6 +186,7 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
                                               fmi3Float64 stopTime) {
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
+    if (in->fatal) return fmi3Fatal;
     static fmi3SetFloat64TYPE *set = NULL;
     if (!set) set = (fmi3SetFloat64TYPE *)dlsym(real, "fmi3SetFloat64");
     RESOLVE(fmi3EnterInitializationMode);
@@ -160,17 +194,19 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
     in->worst = fmi3OK;
     const fmi3ValueReference time = TIME_VR;
     fmi3Status status = set(in->inner, &time, 1, &startTime, 1);
-    fmi3Status entered = f(in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
-    return (fmi3Status)escalate(entered > status ? entered : status, in->worst);
+    fmi3Status entered = status == fmi3Fatal ? status
+                       : f(in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
+    return outcome(in, entered > status ? entered : status);
 }
 
 /* Messages the model logged during a call the shim answered: the runtime passes them on (through relay) at
- * the end of any call of its own, here a get of nothing. */
-static void deliver(Instance *in) {
+ * the end of any call of its own, here a get of nothing, whose status counts too (a Fatal, if the runtime's
+ * Python failed in it). */
+static fmi3Status deliver(Instance *in) {
     RESOLVE(fmi3GetFloat64);
     const fmi3ValueReference none = 0;
     fmi3Float64 value = 0.0;
-    if (f) f(in->inner, &none, 0, &value, 0);
+    return f ? f(in->inner, &none, 0, &value, 0) : fmi3Error;
 }
 
 EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
@@ -178,28 +214,36 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3B
                              fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
+    if (in->fatal) return fmi3Fatal;
     fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
     fmi3Float64 reached = t;
     fmi3Status status;
+    char why[8192];
+    int made = in->failure ? STEP_REFUSED : table_step(&in->table, t, h, why, sizeof why);
     in->worst = fmi3OK;
-    int outcome = table_step(&in->table, t, h);
-    if (outcome == STEP_UNAVAILABLE) {
+    if (in->failure) {
+        status = refuse(in, "fmi3DoStep", "refusing to step after an earlier failure: %s", in->failure);
+    } else if (made == STEP_UNAVAILABLE) {
         RESOLVE(fmi3DoStep);
         if (!f) return fmi3Error;
         status = f(in->inner, t, h, noSetPrior, &event, &terminate, &early, &reached);
     } else { /* as pythonfmu3's binary reports a step of our adapter's */
-        if (outcome != STEP_DONE) deliver(in);
-        if (outcome == STEP_RAISED) relay(in, fmi3Error, "logStatusError",
-                                          "doStep: the model's Python raised (its traceback is on stderr)");
-        int done = outcome == STEP_DONE || outcome == STEP_LOGGED;
-        status = done ? fmi3OK : fmi3Error;
+        fmi3Status delivered = made == STEP_DONE ? fmi3OK : deliver(in);
+        if (made == STEP_RAISED) { /* past the model's handlers: the instance cannot be trusted to step again */
+            char text[8400];
+            snprintf(text, sizeof text, "doStep at t = %.17g s: the model's Python raised: %s", t, why);
+            in->failure = strdup(text);
+            relay(in, fmi3Error, "logStatusError", text);
+        }
+        int done = made == STEP_DONE || made == STEP_LOGGED;
+        status = (fmi3Status)escalate(done ? fmi3OK : fmi3Error, delivered);
         reached = done ? t + h : t;
     }
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False; /* no event mode */
     if (earlyReturn) *earlyReturn = fmi3False;                 /* never returns early */
     if (terminateSimulation) *terminateSimulation = terminate;
     if (lastSuccessfulTime) *lastSuccessfulTime = reached;
-    return (fmi3Status)escalate(status, in->worst);
+    return outcome(in, status);
 }
 
 FORWARD(fmi3ExitInitializationMode, (fmi3Instance c), (in->inner))
@@ -207,50 +251,73 @@ FORWARD(fmi3EnterEventMode, (fmi3Instance c), (in->inner))
 FORWARD(fmi3EnterStepMode, (fmi3Instance c), (in->inner))
 FORWARD(fmi3Terminate, (fmi3Instance c), (in->inner))
 
-/* the runtime makes the instance's Python anew, which takes the same table */
+/* The runtime makes the instance's Python anew, which takes the same table and gives its own step: the old
+ * one is dropped first, so that a new Python that did not take the table leaves no step to call. */
 static fmi3Status forward_fmi3Reset(fmi3Instance c) FORWARDING(fmi3Reset, (in->inner))
 EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
     Instance *in = (Instance *)c;
-    if (in) table_expect(&in->table);
+    if (!in) return fmi3Error;
+    if (in->fatal) return fmi3Fatal;
+    void *before = in->table.step;
+    in->table.step = NULL;
+    table_expect(&in->table);
     fmi3Status status = forward_fmi3Reset(c);
     table_expect(NULL);
-    return status;
+    free(in->failure);
+    in->failure = before && !in->table.step ? strdup("fmi3Reset: the model's Python was not made anew") : NULL;
+    return in->failure && status < fmi3Error ? refuse(in, "fmi3Reset", "%s", in->failure) : status;
 }
 
 #define VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T v[], size_t nv)
 #define CONST_VALUES(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const T v[], size_t nv)
 #define VALUE_ARGS (in->inner, vr, nvr, v, nv)
-/* a get or set of scalars answered from the table where it allows (`value` converts one value), else forwarded */
-#define GET(name, T, kind, value)                                                                \
+/* The checks every get and set of values makes before the table or the runtime sees it. */
+#define ARRAYS_CHECKED(name)                                                                     \
+    Instance *in = (Instance *)c;                                                                \
+    if (!in) return fmi3Error;                                                                   \
+    if (in->fatal) return fmi3Fatal;                                                             \
+    if (nv != nvr) return refuse(in, #name, "%zu values for %zu value references of scalars", nv, nvr); \
+    if (nvr && (!vr || !v)) return refuse(in, #name, "NULL value-reference or value array with n > 0");
+/* a get or set of scalars answered from the table where it allows (`value` converts one value), else
+ * forwarded; an Int32 read (`integer`) of a value no fmi3Int32 can hold is refused */
+#define GET(name, T, kind, value, integer)                                                       \
     static fmi3Status forward_##name VALUES(T) FORWARDING(name, VALUE_ARGS)                      \
     EXPORT fmi3Status name VALUES(T) {                                                           \
-        Instance *in = (Instance *)c;                                                            \
-        if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 0, vr, nvr))       \
-            return forward_##name(c, vr, nvr, v, nv);                                            \
-        TABLE_READ(&in->table, vr, nvr, v, value)                                        \
+        ARRAYS_CHECKED(name)                                                                     \
+        if (!table_allows(&in->table, kind, 0, vr, nvr)) return forward_##name(c, vr, nvr, v, nv); \
+        size_t bad = integer ? table_bad_integer(&in->table, vr, nvr) : nvr;                     \
+        if (bad < nvr) return refuse(in, #name, "value reference %u holds %g, not a whole number an fmi3Int32 " \
+                                     "can hold", vr[bad], in->table.values[vr[bad]]);                      \
+        TABLE_READ(&in->table, vr, nvr, v, value)                                                \
         return fmi3OK;                                                                           \
     }
 #define SET(name, T, kind, value)                                                                \
     static fmi3Status forward_##name CONST_VALUES(T) FORWARDING(name, VALUE_ARGS)                \
     EXPORT fmi3Status name CONST_VALUES(T) {                                                     \
-        Instance *in = (Instance *)c;                                                            \
-        if (!in || nv != nvr || (nv && !v) || !table_allows(&in->table, kind, 1, vr, nvr))       \
-            return forward_##name(c, vr, nvr, v, nv);                                            \
-        TABLE_WRITE(&in->table, vr, nvr, v, T, value)                                     \
+        ARRAYS_CHECKED(name)                                                                     \
+        if (!table_allows(&in->table, kind, 1, vr, nvr)) return forward_##name(c, vr, nvr, v, nv); \
+        TABLE_WRITE(&in->table, vr, nvr, v, T, value)                                            \
         return fmi3OK;                                                                           \
     }
-GET(fmi3GetFloat64, fmi3Float64, REAL, x)
-GET(fmi3GetInt32, fmi3Int32, INTEGER, (fmi3Int32)x)
-GET(fmi3GetBoolean, fmi3Boolean, BOOLEAN, x != 0.0)
+/* a get or set of a type the table does not hold, checked as above and forwarded */
+#define CHECKED(name, params)                                                                    \
+    static fmi3Status forward_##name params FORWARDING(name, VALUE_ARGS)                         \
+    EXPORT fmi3Status name params {                                                              \
+        ARRAYS_CHECKED(name)                                                                     \
+        return forward_##name(c, vr, nvr, v, nv);                                                \
+    }
+GET(fmi3GetFloat64, fmi3Float64, REAL, x, 0)
+GET(fmi3GetInt32, fmi3Int32, INTEGER, (fmi3Int32)x, 1)
+GET(fmi3GetBoolean, fmi3Boolean, BOOLEAN, x != 0.0, 0)
 SET(fmi3SetFloat64, fmi3Float64, REAL, x)
 SET(fmi3SetInt32, fmi3Int32, INTEGER, (double)x)
 SET(fmi3SetBoolean, fmi3Boolean, BOOLEAN, x ? 1.0 : 0.0)
-FORWARD(fmi3GetInt64, VALUES(fmi3Int64), VALUE_ARGS)
-FORWARD(fmi3GetUInt64, VALUES(fmi3UInt64), VALUE_ARGS)
-FORWARD(fmi3GetString, VALUES(fmi3String), VALUE_ARGS)
-FORWARD(fmi3SetInt64, CONST_VALUES(fmi3Int64), VALUE_ARGS)
-FORWARD(fmi3SetUInt64, CONST_VALUES(fmi3UInt64), VALUE_ARGS)
-FORWARD(fmi3SetString, CONST_VALUES(fmi3String), VALUE_ARGS)
+CHECKED(fmi3GetInt64, VALUES(fmi3Int64))
+CHECKED(fmi3GetUInt64, VALUES(fmi3UInt64))
+CHECKED(fmi3GetString, VALUES(fmi3String))
+CHECKED(fmi3SetInt64, CONST_VALUES(fmi3Int64))
+CHECKED(fmi3SetUInt64, CONST_VALUES(fmi3UInt64))
+CHECKED(fmi3SetString, CONST_VALUES(fmi3String))
 
 #define NO_SUCH_TYPE "this FMU has no variables of this type"
 REFUSE(fmi3GetFloat32, VALUES(fmi3Float32), NO_SUCH_TYPE)
@@ -274,7 +341,13 @@ REFUSE(fmi3SetClock, (fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
 
 FORWARD(fmi3GetFMUState, (fmi3Instance c, fmi3FMUState *s), (in->inner, s))
 FORWARD(fmi3SetFMUState, (fmi3Instance c, fmi3FMUState s), (in->inner, s))
-FORWARD(fmi3FreeFMUState, (fmi3Instance c, fmi3FMUState *s), (in->inner, s))
+/* FMI 3.0 has the freed state's pointer set to NULL, which pythonfmu3's binary leaves to the host */
+static fmi3Status forward_fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) FORWARDING(fmi3FreeFMUState, (in->inner, s))
+EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
+    fmi3Status status = forward_fmi3FreeFMUState(c, s);
+    if (s && status <= fmi3Warning) *s = NULL;
+    return status;
+}
 FORWARD(fmi3SerializedFMUStateSize, (fmi3Instance c, fmi3FMUState s, size_t *n), (in->inner, s, n))
 FORWARD(fmi3SerializeFMUState, (fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n), (in->inner, s, b, n))
 FORWARD(fmi3DeserializeFMUState, (fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s),
