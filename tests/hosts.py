@@ -36,14 +36,53 @@ def with_ctrl_c(cmd: list) -> list:
     return [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
             "os.execv(sys.argv[1], sys.argv[1:])", *map(str, cmd)]
 
-def compile_host(folder: Path, fmi: int = 2) -> Path:
-    """The C host of FMI version ``fmi``: tests/c_host/host.c (2) or host3.c (3)."""
-    source = "host.c" if fmi == 2 else "host3.c"
-    exe = folder / source.removesuffix(".c")
+def compile_host(folder: Path, fmi: int = 2, source: str | None = None, flags: tuple = ()) -> Path:
+    """A C host of tests/c_host/ compiled into ``folder``: by default the minimal one of FMI version ``fmi``,
+    host.c (2) or host3.c (3); ``flags``: the compiler's, beyond the FMI headers (a sanitizer)."""
+    source = source or ("host.c" if fmi == 2 else "host3.c")
+    exe = folder / (source.removesuffix(".c") + "".join(f.replace("=", "_") for f in flags))
     headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", str(ROOT / "tests" / "c_host" / source), f"-I{headers}", "-ldl", "-o", str(exe)],
-                   check=True)
+    subprocess.run(["cc", "-g", *flags, str(ROOT / "tests" / "c_host" / source), f"-I{headers}",
+                    f"-I{ROOT / 'tests' / 'c_host'}", "-ldl", "-lm", "-pthread", "-o", str(exe)], check=True)
     return exe
+
+
+# Parameters the fuzzer leaves at their start values: a latency of 1e9 samples makes exitInitializationMode
+# build a delay line of 1e9 entries (plant/latency.py), which does not return in bounded time.
+FUZZ_UNSET = ("latency.measurement", "latency.command")
+
+
+def variable_spec(fmu: Path, path: Path) -> Path:
+    """The variables of ``fmu`` as tests/c_host/api.h reads them (value reference, kind, causality,
+    variability: k for FUZZ_UNSET), written to ``path``."""
+    rows = [f"{v.valueReference} {v.type[0].lower() if v.type != 'Float64' else 'r'} {v.causality[0]} "
+            f"{'k' if v.name in FUZZ_UNSET else v.variability[0] if v.causality == 'parameter' else 'c'}"
+            for v in read_model_description(str(fmu)).modelVariables
+            if v.causality in ("input", "output", "parameter")]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def shim_binary(fmu: Path, folder: Path, sources: Path = ROOT / "fmus", flags: tuple = ()) -> Path:
+    """Extract ``fmu`` into ``folder`` and put in it a loader shim compiled from the loader*.c of ``sources``
+    (another checkout's, to compare) with ``flags`` (a sanitizer), instead of the one it was built with; as
+    fmus/build.py's compile_loader compiles it otherwise. Returns ``folder``."""
+    from fmus.build import VERSIONS, python_library
+
+    md = read_model_description(str(fmu))
+    fmi = VERSIONS[int(md.fmiVersion[0])]
+    if not folder.exists():
+        extract(str(fmu), str(folder))
+    identifier = md.coSimulation.modelIdentifier
+    shim = next((folder / "binaries").glob(f"*/{identifier}.so"))
+    libpython, soname = python_library()
+    time_vr = [f"-DTIME_VR={v.valueReference}" for v in md.modelVariables if v.causality == "independent"]
+    subprocess.run(["cc", "-shared", "-fPIC", "-O2", "-g", "-fvisibility=hidden", *flags,
+                    f"-I{Path(fmpy.__file__).parent / 'c-code'}", f'-DLIBPYTHON="{libpython}"',
+                    f'-DLIBPYTHON_SONAME="{soname}"', f'-DREAL_BINARY="{identifier}.{fmi.runtime}.so"', *time_vr,
+                    str(sources / "loader.c"), str(sources / f"loader_fmi{fmi.number}.c"), "-o", str(shim), "-ldl",
+                    "-lm", "-pthread"], check=True, capture_output=True)
+    return folder
 
 
 def _vr(fmu: Path, name: str) -> int:
