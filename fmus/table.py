@@ -139,7 +139,8 @@ class Values(MutableMapping):
             self._values, self._access = (ctypes.c_double * n)(), (ctypes.c_ubyte * n)()
         self._index = {name: (vr, _CASTS[kind]) for vr, (name, kind, _) in enumerate(rows)}
         self._rows = rows
-        self._slices: dict[tuple, tuple[int, int] | None] = {}  # names -> the value references they span, if contiguous Reals
+        # names -> the value references they span, if contiguous Reals
+        self._slices: dict[tuple, tuple[int, int] | None] = {}
         self.allow_sets(initialised=False)
 
     def allow_sets(self, initialised: bool) -> None:

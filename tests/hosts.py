@@ -264,3 +264,62 @@ def ecos_rows(sandbox, ssp: Path, steps: int, prefix: tuple = (), watched: set |
     out, err = ecos.communicate(timeout=300)
     assert ecos.returncode == 0, err[-3000:]
     return np.array(json.loads(out.strip().splitlines()[-1]))
+
+
+# -- the shim driven hard: tests/c_host/shim_host.c, fuzz.c, under sanitizers ------------------------------------
+SHIM_TESTS = {  # shim_host.c's tests (a defect of the shim's past each) and the FMI versions they apply to
+    "threads": (2, 3), "systemexit": (2, 3), "lasttraceback": (2, 3), "fatal": (2, 3), "afterfatal": (2, 3),
+    "escaped": (2, 3), "nullarrays": (2, 3), "nvalues": (3,), "race": (2, 3), "reset": (2,), "integer": (2, 3),
+    "format": (2, 3), "retake": (2, 3)}
+# What a sanitizer needs, compiling and running. An ASAN host links libstdc++ up front: the runtimes' binaries are
+# C++, dlopen'ed later, and ASAN's __cxa_throw interceptor finds no real one otherwise. CPython is never finalised
+# in a C host (fmus/loader.c), so everything it allocated is still held at exit: LeakSanitizer's suppressions
+# (tests/c_host/lsan.supp) drop a leak with a frame in libpython or a runtime's binary, and what is left is ours.
+SANITIZERS = {
+    "address": (("-fsanitize=address", "-fno-omit-frame-pointer"), ("-Wl,--no-as-needed", "-lstdc++"),
+                {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
+                 "LSAN_OPTIONS": f"suppressions={ROOT / 'tests' / 'c_host' / 'lsan.supp'}:print_suppressions=0"}),
+    "thread": (("-fsanitize=thread",), (), {"TSAN_OPTIONS": "halt_on_error=0"}),
+}
+
+
+def sanitizer_reports(stderr: str) -> list[str]:
+    """The sanitizer reports in ``stderr`` (ASAN errors, leaks LSAN did not suppress, TSAN warnings), each as its
+    text up to the next blank line."""
+    reports, lines = [], stderr.splitlines()
+    for i, line in enumerate(lines):
+        if "ERROR: AddressSanitizer" in line or "ERROR: LeakSanitizer" in line or "WARNING: ThreadSanitizer" in line:
+            end = next((j for j in range(i + 1, len(lines)) if lines[j].startswith("SUMMARY")), len(lines))
+            reports.append("\n".join(lines[i:end + 1]))
+    return reports
+
+
+class ShimHosts:
+    """shim_host and fuzz compiled into ``folder`` (with a sanitizer's flags, if named), and each FMU extracted
+    there with its spec; the shim rebuilt from ``sources`` (fmus/ of this checkout by default) when a sanitizer
+    or other sources are asked for, else the one the FMU was built with."""
+
+    def __init__(self, folder: Path, sanitizer: str | None = None, sources: Path | None = None):
+        self.folder, self.sanitizer, self.sources = folder, sanitizer, sources
+        compile_flags, link, self.env = SANITIZERS[sanitizer] if sanitizer else ((), (), {})
+        folder.mkdir(parents=True, exist_ok=True)
+        self.shim_host = compile_host(folder, source="shim_host.c", flags=compile_flags + link)
+        self.fuzz = compile_host(folder, source="fuzz.c", flags=compile_flags + link)
+        self.compile_flags = compile_flags
+
+    def prepare(self, fmu: Path) -> list[str]:
+        """The arguments shim_host and fuzz take after their first: FMI version, folder, identifier, token, spec."""
+        md = read_model_description(str(fmu))
+        fmi = int(md.fmiVersion[0])
+        folder = self.folder / f"{fmu.stem}{fmi}"
+        if not folder.exists():
+            if self.sanitizer or self.sources:
+                shim_binary(fmu, folder, self.sources or ROOT / "fmus", self.compile_flags)
+            else:
+                extract(str(fmu), str(folder))
+            variable_spec(fmu, folder / "spec.txt")
+        return [str(fmi), str(folder), md.coSimulation.modelIdentifier, md.guid, str(folder / "spec.txt")]
+
+    def run(self, exe: Path, args: list, timeout: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                              env={**os.environ, **self.env})
