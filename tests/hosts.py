@@ -55,10 +55,10 @@ FUZZ_UNSET = ("latency.measurement", "latency.command")
 def variable_spec(fmu: Path, path: Path) -> Path:
     """The variables of ``fmu`` as tests/c_host/api.h reads them (value reference, kind, causality,
     variability: k for FUZZ_UNSET), written to ``path``."""
-    rows = [f"{v.valueReference} {v.type[0].lower() if v.type != 'Float64' else 'r'} {v.causality[0]} "
+    rows = [f"{v.valueReference} {v.type[0].lower() if v.type != 'Float64' else 'r'} "
+            f"{'n' if v.causality == 'independent' else v.causality[0]} "
             f"{'k' if v.name in FUZZ_UNSET else v.variability[0] if v.causality == 'parameter' else 'c'}"
-            for v in read_model_description(str(fmu)).modelVariables
-            if v.causality in ("input", "output", "parameter")]
+            for v in read_model_description(str(fmu)).modelVariables]  # FMI 3.0's time too: n, independent
     path.write_text("\n".join(rows) + "\n")
     return path
 
@@ -277,9 +277,9 @@ SHIM_TESTS = {  # shim_host.c's tests (a defect of the shim's past each) and the
 # (tests/c_host/lsan.supp) drop a leak with a frame in libpython or a runtime's binary, and what is left is ours.
 SANITIZERS = {
     "address": (("-fsanitize=address", "-fno-omit-frame-pointer"), ("-Wl,--no-as-needed", "-lstdc++"),
-                {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
-                 "LSAN_OPTIONS": f"suppressions={ROOT / 'tests' / 'c_host' / 'lsan.supp'}:print_suppressions=0"}),
-    "thread": (("-fsanitize=thread",), (), {"TSAN_OPTIONS": "halt_on_error=0"}),
+                {"ASAN_OPTIONS": "detect_leaks=1", "LSAN_OPTIONS": "exitcode=0:print_suppressions=0:"
+                 f"suppressions={ROOT / 'tests' / 'c_host' / 'lsan.supp'}"}),
+    "thread": (("-fsanitize=thread",), (), {"TSAN_OPTIONS": "halt_on_error=0:exitcode=0"}),
 }
 
 

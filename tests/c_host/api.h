@@ -3,7 +3,7 @@
  * OK 0, Warning 1, Discard 2, Error 3, Fatal 4 in both versions. Header only: each host is one file.
  *
  * The FMU's variables come from a spec file tests/hosts.py writes, one line per variable:
- *   VR KIND CAUSALITY VARIABILITY   (KIND r, i or b; CAUSALITY o, i or p; VARIABILITY t tunable, f fixed, c continuous,
+ *   VR KIND CAUSALITY VARIABILITY   (KIND r, i or b; CAUSALITY o, i, p or n (independent); VARIABILITY t tunable, f fixed, c continuous,
  *                                  k a parameter the fuzzer leaves at its start value)
  * The host also reaches the FMU's Python (the shim puts libpython in the global scope) to inject faults the
  * model's own code never makes: py() runs Python code with the GIL, in __main__. */

@@ -78,7 +78,7 @@ typedef struct {
     Model model;
 } Saved;
 
-static unsigned outputs[64];
+static unsigned outputs[64], last_vr;
 static size_t n_outputs;
 static long counts[5];
 
@@ -87,7 +87,7 @@ static unsigned some_vr(char kind, char causality, int *valid, int setting) {
     int r = pick(100);
     if (r < 8) {
         *valid = 0;
-        return r < 2 ? 0xFFFFFFFFu : (unsigned)(spec.n + 2 + (size_t)pick(1000)); /* past the table (and time) */
+        return r < 2 ? 0xFFFFFFFFu : last_vr + 1 + (unsigned)pick(1000); /* past the table, from its end on */
     }
     size_t start = (size_t)pick((int)spec.n);
     for (size_t k = 0; k < spec.n; k++) {
@@ -109,7 +109,7 @@ static const Var *var_of(unsigned vr) {
 /* whether the FMU takes a set of `vr` in `phase`: inputs always, parameters until initialised, tunable ones after */
 static int settable(unsigned vr, int phase) {
     const Var *v = var_of(vr);
-    if (!v || v->causality == 'o') return 0;
+    if (!v || v->causality == 'o' || v->causality == 'n') return 0; /* FMI 3.0's time: only by enterInitializationMode */
     return v->causality == 'i' || phase <= INITIALIZATION || v->variability == 't';
 }
 
@@ -234,6 +234,9 @@ static int call(void *c, Model *m, Saved saved[SAVED], int op) {
             allowed &= settable(vr[k], m->phase);
             d[k] = some_double(), i[k] = chance(50) ? pick(5) : (int)next();
         }
+        const Var *alone = n == 1 ? var_of(vr[0]) : NULL;
+        if (alone && alone->causality == 'n' && kind == 'r' && shape_ok) /* FMI 3.0's time alone: the start time */
+            allowed = m->phase == INSTANTIATED && isfinite(d[0]);
         note("set%c(n=%zu, nv=%zu, null=%d, valid=%d, settable=%d)", kind, n, nv, null_array, all_valid, allowed);
         if (kind == 'r') s = set_real(&api, c, vr, n, null_array ? NULL : d, nv);
         else if (kind == 'i') s = set_int(&api, c, null_array ? NULL : vr, n, i, nv);
@@ -310,6 +313,8 @@ int main(int argc, char **argv) {
     if (!api_open(&api, atoi(argv[1]), argv[2], argv[3], argv[4]) || !spec_read(&spec, argv[5])) return 2;
     rng = strtoull(argv[6], NULL, 10) * 2654435761ULL + 88172645463325252ULL;
     long sequences = atol(argv[7]), length = atol(argv[8]);
+    for (size_t k = 0; k < spec.n; k++)
+        if (spec.v[k].vr > last_vr) last_vr = spec.v[k].vr;
     for (size_t k = 0; k < spec.n && n_outputs < 64; k++)
         if (spec.v[k].causality == 'o' && spec.v[k].kind == 'r') outputs[n_outputs++] = spec.v[k].vr;
     log_quiet = 1;
