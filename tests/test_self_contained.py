@@ -421,11 +421,11 @@ def test_a_step_the_shim_makes_reports_its_outcome_as_the_runtime_s_binary_does(
 @pytest.mark.parametrize("version", ["fmus", "fmus3"])
 def test_a_python_exception_in_a_step_the_shim_makes_is_an_error_with_its_traceback(request, version, monkeypatch,
                                                                                     capfd):
-    """Nothing may cross FMI: the shim prints the traceback, returns an error, and the host runs on."""
+    """Nothing may cross FMI: the shim logs and prints the traceback, returns an error, and the host runs on."""
     with FmuInstance(request.getfixturevalue(version)["Disturbance"], "raising") as inst:
         for module in [m for name, m in sys.modules.items() if name.endswith(".fmus.table")]:
             monkeypatch.setattr(module.TableSlave, "_step", lambda self, t, h: 1 / 0)
-        with pytest.raises(FmuError, match="doStep: the model's Python raised \\(its traceback is on stderr\\)"):
+        with pytest.raises(FmuError, match="the model.s Python raised: Traceback(.|\n)*ZeroDivision"):
             inst.do_step(0.05)
     assert "ZeroDivisionError" in capfd.readouterr().err
     with FmuInstance(request.getfixturevalue(version)["Disturbance"], "after") as inst:

@@ -91,7 +91,7 @@ static int systemexit(void) {
     return 0;
 }
 
-/* 3: after a raised step nothing of the instance outlives fmi2FreeInstance (sys.last_traceback held it) */
+/* 3: after a raised step nothing of the instance outlives its free (sys.last_traceback held it) */
 static int lasttraceback(void) {
     void *c = started("lasttraceback");
     EXPECT(c, "instantiation failed");
@@ -103,7 +103,7 @@ static int lasttraceback(void) {
               "assert not alive, f'{len(alive)} instance(s) alive after free, held by ' \\\n"
               "    f'{[type(r).__name__ for r in gc.get_referrers(alive[0])]}'\n"
               "assert not hasattr(sys, 'last_traceback'), 'sys.last_traceback set'\n") == 0,
-           "the instance outlived fmi2FreeInstance");
+           "the instance outlived its free");
     return 0;
 }
 
@@ -143,7 +143,7 @@ static int afterfatal(void) {
     void *c = started("afterfatal");
     EXPECT(c, "instantiation failed");
     EXPECT(inject_fatal() == 0, "injection failed");
-    EXPECT(do_step(&api, c, 0.0, 0.05) == FATAL, "doStep did not return Fatal");
+    int first = do_step(&api, c, 0.0, 0.05); /* checked last: what follows it is the point here */
     EXPECT(py("import gc\ngc.collect()\n") == 0, "gc failed");
     double y;
     int i = 0;
@@ -157,6 +157,7 @@ static int afterfatal(void) {
     EXPECT(s == FATAL, "a reset after Fatal returned %d", s);
     s = terminate(&api, c);
     EXPECT(s == FATAL, "terminate after Fatal returned %d", s);
+    EXPECT(first == FATAL, "the doStep that failed returned %d, not Fatal", first);
     inst_free(&api, c);
     void *d = started("after");
     EXPECT(d, "a new instance after a Fatal failed");
