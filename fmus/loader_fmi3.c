@@ -72,7 +72,14 @@ static fmi3Status outcome(Instance *in, fmi3Status status) {
     return status;
 }
 
-#define RESOLVE(name) static name##TYPE *f = NULL; if (!f) f = (name##TYPE *)dlsym(real, #name)
+/* `f`, the runtime's function `name`, looked up once; atomically, as host threads may race to the first call */
+#define RESOLVE(name)                                                                \
+    static name##TYPE *resolved_##name = NULL;                                       \
+    name##TYPE *f = __atomic_load_n(&resolved_##name, __ATOMIC_ACQUIRE);             \
+    if (!f) {                                                                        \
+        f = (name##TYPE *)dlsym(real, #name);                                        \
+        __atomic_store_n(&resolved_##name, f, __ATOMIC_RELEASE);                     \
+    }
 /* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
 #define FORWARDING(name, args)                                                       \
     {                                                                                \
@@ -187,8 +194,11 @@ EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolera
     Instance *in = (Instance *)c;
     if (!in) return fmi3Error;
     if (in->fatal) return fmi3Fatal;
-    static fmi3SetFloat64TYPE *set = NULL;
-    if (!set) set = (fmi3SetFloat64TYPE *)dlsym(real, "fmi3SetFloat64");
+    fmi3SetFloat64TYPE *set;
+    {
+        RESOLVE(fmi3SetFloat64);
+        set = f;
+    }
     RESOLVE(fmi3EnterInitializationMode);
     if (!f || !set) return fmi3Error;
     in->worst = fmi3OK;

@@ -37,9 +37,12 @@ def test_the_shim_survives_what_once_broke_it(hosts, fmus, fmus3, test, fmi):
 
 @pytest.mark.parametrize("fmi", (2, 3))
 def test_instances_made_and_freed_in_threads_race_on_nothing(fmus, fmus3, tmp_path, fmi):
+    """ThreadSanitizer on the first instantiations in threads (the runtime's functions looked up once) and on
+    instances made and freed in threads (the instance count)."""
     tsan = ShimHosts(tmp_path, "thread")
-    res = tsan.run(tsan.shim_host, ["race", *tsan.prepare(_fmu(fmus, fmus3, fmi))], timeout=300)
-    assert res.returncode == 0 and not sanitizer_reports(res.stderr), res.stderr[-5000:]
+    for test in ("threads", "race"):
+        res = tsan.run(tsan.shim_host, [test, *tsan.prepare(_fmu(fmus, fmus3, fmi))], timeout=300)
+        assert res.returncode == 0 and not sanitizer_reports(res.stderr), res.stderr[-5000:]
 
 
 @pytest.mark.parametrize("fmi", (2, 3))
