@@ -232,13 +232,19 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) {
 GET(fmi2GetReal, fmi2Real, REAL, x, 0)
 GET(fmi2GetInteger, fmi2Integer, INTEGER, (fmi2Integer)x, 1)
 GET(fmi2GetBoolean, fmi2Boolean, BOOLEAN, x != 0.0 ? fmi2True : fmi2False, 0)
-FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
-        (in->inner, vr, n, v))
+/* a get or set of a type the table does not hold, checked as above and forwarded */
+#define CHECKED(name, V)                                                                         \
+    static fmi2Status forward_##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, V v[]) \
+        FORWARDING(name, (in->inner, vr, n, v))                                                  \
+    EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, V v[]) {     \
+        ARRAYS_CHECKED(name)                                                                     \
+        return forward_##name(c, vr, n, v);                                                      \
+    }
+CHECKED(fmi2GetString, fmi2String)
 SET(fmi2SetReal, fmi2Real, REAL, x)
 SET(fmi2SetInteger, fmi2Integer, INTEGER, (double)x)
 SET(fmi2SetBoolean, fmi2Boolean, BOOLEAN, x ? 1.0 : 0.0)
-FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
-        (in->inner, vr, n, v))
+CHECKED(fmi2SetString, const fmi2String)
 FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (in->inner, s))
 FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (in->inner, s))
 /* FMI 2.0 has the freed state's pointer set to NULL, which pythonfmu's binary leaves to the host */

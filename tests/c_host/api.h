@@ -120,6 +120,8 @@ typedef struct {
     fmi2DeSerializeFMUstateTYPE *deser2;
     fmi2GetBooleanStatusTYPE *bstatus2;
     fmi2GetRealStatusTYPE *rstatus2;
+    fmi2GetStringTYPE *gets2str;
+    fmi2SetStringTYPE *sets2str;
     /* FMI 3.0 */
     fmi3InstantiateCoSimulationTYPE *i3;
     fmi3EnterInitializationModeTYPE *enter3;
@@ -167,6 +169,7 @@ static int api_open(Api *api, int fmi, const char *dir, const char *id, const ch
         SYM(gets2, fmi2GetFMUstate) SYM(sets2, fmi2SetFMUstate) SYM(frees2, fmi2FreeFMUstate)
         SYM(size2, fmi2SerializedFMUstateSize) SYM(ser2, fmi2SerializeFMUstate)
         SYM(deser2, fmi2DeSerializeFMUstate) SYM(bstatus2, fmi2GetBooleanStatus) SYM(rstatus2, fmi2GetRealStatus)
+        SYM(gets2str, fmi2GetString) SYM(sets2str, fmi2SetString)
     } else {
         SYM(i3, fmi3InstantiateCoSimulation) SYM(enter3, fmi3EnterInitializationMode)
         SYM(exit3, fmi3ExitInitializationMode) SYM(step3, fmi3DoStep) SYM(getr3, fmi3GetFloat64)

@@ -192,7 +192,7 @@ static int nullarrays(void) {
     double y[2];
     int i[2];
     unsigned vr[2] = {out_vr, out_vr};
-    struct { const char *what; int status; } calls[8];
+    struct { const char *what; int status; } calls[10];
     int n = 0;
 #define CALL(expr) log_clear(), calls[n].what = #expr, calls[n].status = (expr), n++
     CALL(get_real(&api, c, NULL, 2, y, 2));
@@ -203,6 +203,11 @@ static int nullarrays(void) {
     CALL(get_int(&api, c, &int_vr, 1, NULL, 1));
     CALL(set_int(&api, c, &int_vr, 1, NULL, 1));
     CALL(get_bool(&api, c, NULL, 1, i, 1));
+    if (api.fmi == 2) { /* the kind no variable has: checked the same */
+        fmi2String text[1];
+        CALL(api.gets2str(c, NULL, 1, text));
+        CALL(api.sets2str(c, &out_vr, 1, NULL));
+    }
     for (int k = 0; k < n; k++) EXPECT(calls[k].status == ERROR, "%s returned %d", calls[k].what, calls[k].status);
     EXPECT(strstr(log_last, "NULL"), "the refusal does not say why: %s", log_last);
     EXPECT(do_step(&api, c, 0.0, 0.05) == OK, "the instance is broken after the refusals");
