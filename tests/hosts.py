@@ -36,14 +36,53 @@ def with_ctrl_c(cmd: list) -> list:
     return [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
             "os.execv(sys.argv[1], sys.argv[1:])", *map(str, cmd)]
 
-def compile_host(folder: Path, fmi: int = 2) -> Path:
-    """The C host of FMI version ``fmi``: tests/c_host/host.c (2) or host3.c (3)."""
-    source = "host.c" if fmi == 2 else "host3.c"
-    exe = folder / source.removesuffix(".c")
+def compile_host(folder: Path, fmi: int = 2, source: str | None = None, flags: tuple = ()) -> Path:
+    """A C host of tests/c_host/ compiled into ``folder``: by default the minimal one of FMI version ``fmi``,
+    host.c (2) or host3.c (3); ``flags``: the compiler's, beyond the FMI headers (a sanitizer)."""
+    source = source or ("host.c" if fmi == 2 else "host3.c")
+    exe = folder / (source.removesuffix(".c") + "".join(f.replace("=", "_") for f in flags))
     headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run(["cc", str(ROOT / "tests" / "c_host" / source), f"-I{headers}", "-ldl", "-o", str(exe)],
-                   check=True)
+    subprocess.run(["cc", "-g", *flags, str(ROOT / "tests" / "c_host" / source), f"-I{headers}",
+                    f"-I{ROOT / 'tests' / 'c_host'}", "-ldl", "-lm", "-pthread", "-o", str(exe)], check=True)
     return exe
+
+
+# Parameters the fuzzer leaves at their start values: a latency of 1e9 samples makes exitInitializationMode
+# build a delay line of 1e9 entries (plant/latency.py), which does not return in bounded time.
+FUZZ_UNSET = ("latency.measurement", "latency.command")
+
+
+def variable_spec(fmu: Path, path: Path) -> Path:
+    """The variables of ``fmu`` as tests/c_host/api.h reads them (value reference, kind, causality,
+    variability: k for FUZZ_UNSET), written to ``path``."""
+    rows = [f"{v.valueReference} {v.type[0].lower() if v.type != 'Float64' else 'r'} "
+            f"{'n' if v.causality == 'independent' else v.causality[0]} "
+            f"{'k' if v.name in FUZZ_UNSET else v.variability[0] if v.causality == 'parameter' else 'c'}"
+            for v in read_model_description(str(fmu)).modelVariables]  # FMI 3.0's time too: n, independent
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def shim_binary(fmu: Path, folder: Path, sources: Path = ROOT / "fmus", flags: tuple = ()) -> Path:
+    """Extract ``fmu`` into ``folder`` and put in it a loader shim compiled from the loader*.c of ``sources``
+    (another checkout's, to compare) with ``flags`` (a sanitizer), instead of the one it was built with; as
+    fmus/build.py's compile_loader compiles it otherwise. Returns ``folder``."""
+    from fmus.build import VERSIONS, python_library
+
+    md = read_model_description(str(fmu))
+    fmi = VERSIONS[int(md.fmiVersion[0])]
+    if not folder.exists():
+        extract(str(fmu), str(folder))
+    identifier = md.coSimulation.modelIdentifier
+    shim = next((folder / "binaries").glob(f"*/{identifier}.so"))
+    libpython, soname = python_library()
+    time_vr = [f"-DTIME_VR={v.valueReference}" for v in md.modelVariables if v.causality == "independent"]
+    subprocess.run(["cc", "-shared", "-fPIC", "-O2", "-g", "-fvisibility=hidden", *flags,
+                    f"-I{Path(fmpy.__file__).parent / 'c-code'}", f'-DLIBPYTHON="{libpython}"',
+                    f'-DLIBPYTHON_SONAME="{soname}"', f'-DREAL_BINARY="{identifier}.{fmi.runtime}.so"', *time_vr,
+                    str(sources / "loader.c"), str(sources / f"loader_fmi{fmi.number}.c"), "-o", str(shim), "-ldl",
+                    "-lm", "-pthread"], check=True, capture_output=True)
+    return folder
 
 
 def _vr(fmu: Path, name: str) -> int:
@@ -225,3 +264,62 @@ def ecos_rows(sandbox, ssp: Path, steps: int, prefix: tuple = (), watched: set |
     out, err = ecos.communicate(timeout=300)
     assert ecos.returncode == 0, err[-3000:]
     return np.array(json.loads(out.strip().splitlines()[-1]))
+
+
+# -- the shim driven hard: tests/c_host/shim_host.c, fuzz.c, under sanitizers ------------------------------------
+SHIM_TESTS = {  # shim_host.c's tests (a defect of the shim's past each) and the FMI versions they apply to
+    "threads": (2, 3), "systemexit": (2, 3), "lasttraceback": (2, 3), "fatal": (2, 3), "afterfatal": (2, 3),
+    "escaped": (2, 3), "nullarrays": (2, 3), "nvalues": (3,), "race": (2, 3), "reset": (2,), "integer": (2, 3),
+    "format": (2, 3), "retake": (2, 3)}
+# What a sanitizer needs, compiling and running. An ASAN host links libstdc++ up front: the runtimes' binaries are
+# C++, dlopen'ed later, and ASAN's __cxa_throw interceptor finds no real one otherwise. CPython is never finalised
+# in a C host (fmus/loader.c), so everything it allocated is still held at exit: LeakSanitizer's suppressions
+# (tests/c_host/lsan.supp) drop a leak with a frame in libpython or a runtime's binary, and what is left is ours.
+SANITIZERS = {
+    "address": (("-fsanitize=address", "-fno-omit-frame-pointer"), ("-Wl,--no-as-needed", "-lstdc++"),
+                {"ASAN_OPTIONS": "detect_leaks=1", "LSAN_OPTIONS": "exitcode=0:print_suppressions=0:"
+                 f"suppressions={ROOT / 'tests' / 'c_host' / 'lsan.supp'}"}),
+    "thread": (("-fsanitize=thread",), (), {"TSAN_OPTIONS": "halt_on_error=0:exitcode=0"}),
+}
+
+
+def sanitizer_reports(stderr: str) -> list[str]:
+    """The sanitizer reports in ``stderr`` (ASAN errors, leaks LSAN did not suppress, TSAN warnings), each as its
+    text up to the next blank line."""
+    reports, lines = [], stderr.splitlines()
+    for i, line in enumerate(lines):
+        if "ERROR: AddressSanitizer" in line or "ERROR: LeakSanitizer" in line or "WARNING: ThreadSanitizer" in line:
+            end = next((j for j in range(i + 1, len(lines)) if lines[j].startswith("SUMMARY")), len(lines))
+            reports.append("\n".join(lines[i:end + 1]))
+    return reports
+
+
+class ShimHosts:
+    """shim_host and fuzz compiled into ``folder`` (with a sanitizer's flags, if named), and each FMU extracted
+    there with its spec; the shim rebuilt from ``sources`` (fmus/ of this checkout by default) when a sanitizer
+    or other sources are asked for, else the one the FMU was built with."""
+
+    def __init__(self, folder: Path, sanitizer: str | None = None, sources: Path | None = None):
+        self.folder, self.sanitizer, self.sources = folder, sanitizer, sources
+        compile_flags, link, self.env = SANITIZERS[sanitizer] if sanitizer else ((), (), {})
+        folder.mkdir(parents=True, exist_ok=True)
+        self.shim_host = compile_host(folder, source="shim_host.c", flags=compile_flags + link)
+        self.fuzz = compile_host(folder, source="fuzz.c", flags=compile_flags + link)
+        self.compile_flags = compile_flags
+
+    def prepare(self, fmu: Path) -> list[str]:
+        """The arguments shim_host and fuzz take after their first: FMI version, folder, identifier, token, spec."""
+        md = read_model_description(str(fmu))
+        fmi = int(md.fmiVersion[0])
+        folder = self.folder / f"{fmu.stem}{fmi}"
+        if not folder.exists():
+            if self.sanitizer or self.sources:
+                shim_binary(fmu, folder, self.sources or ROOT / "fmus", self.compile_flags)
+            else:
+                extract(str(fmu), str(folder))
+            variable_spec(fmu, folder / "spec.txt")
+        return [str(fmi), str(folder), md.coSimulation.modelIdentifier, md.guid, str(folder / "spec.txt")]
+
+    def run(self, exe: Path, args: list, timeout: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                              env={**os.environ, **self.env})
