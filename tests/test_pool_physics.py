@@ -126,7 +126,8 @@ def test_the_tethers_force_is_its_weight_and_drag_at_the_attachment_carried_into
 @pytest.mark.parametrize("bad, message", [
     ({"tether.d": -0.01}, "parameter tether.d = -0.01 must be >= 0"),
     ({"latency.command": -1}, "parameter latency.command = -1 must be a whole number of samples from 0 to 1000"),
-    ({"latency.measurement": 1e9}, "parameter latency.measurement = 1000000000 must be a whole number of samples from 0"),
+    ({"latency.measurement": 1e9},
+     "parameter latency.measurement = 1000000000 must be a whole number of samples from 0"),
     ({"trim.B": float("nan")}, "trim.B = nan is not a finite number"),
     ({"tether.w": float("nan")}, "parameter tether.w = nan is not a finite number"),
     ({"tether.Cd": -1.0}, "parameter tether.Cd = -1.0 must be >= 0"),
