@@ -46,14 +46,21 @@ def levant_shortfall(name: str, K1: float, K2: float, L: float) -> str | None:
     """Why (K1, K2) does not meet Levant's condition for the bound L, and by how much; None if it does."""
     alpha = 0.5 * K2
     if not alpha > L:
+        # K2 = 2 L exactly is the bound itself, which the strict inequality excludes: "0 % more" would hide that
+        short = "it is at the bound, not above it" if K2 == 2 * L else f"{_percent(2 * L / K2 - 1)} more"
         return (f"K2.{name} = {K2:g} is below what the declared L.{name} = {L:g} needs: K2/2 must exceed L, "
-                f"so K2 > {2 * L:g} ({100 * (2 * L / K2 - 1):.0f} % more); convergence is not guaranteed")
+                f"so K2 > {2 * L:g} ({short}); convergence is not guaranteed")
     needed = math.sqrt(4.0 * L * (alpha + L) / (alpha - L))
     if K1 < needed:
         return (f"K1.{name} = {K1:g} is below what the declared L.{name} = {L:g} needs with K2 = {K2:g}: "
-                f"K1 >= sqrt(4 L (K2/2 + L) / (K2/2 - L)) = {needed:.4g} ({100 * (needed / K1 - 1):.0f} % more); "
+                f"K1 >= sqrt(4 L (K2/2 + L) / (K2/2 - L)) = {needed:.4g} ({_percent(needed / K1 - 1)} more); "
                 "convergence is not guaranteed")
     return None
+
+
+def _percent(fraction: float) -> str:
+    """A shortfall as a percentage, with enough digits that a small one does not read as 0 %."""
+    return f"{100 * fraction:.0f} %" if fraction >= 0.01 else f"{100 * fraction:.2g} %"
 
 
 def sign(x: float) -> float:

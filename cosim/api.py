@@ -18,7 +18,7 @@ from controller.trajectory import DOFS
 from fmus.build import DEFAULT_OUT, VERSIONS, build, fmu_folder
 
 from .clock import RealTimeClock
-from .master import COMMAND_DELAY, CosimError, Interrupted, run_system
+from .master import COMMAND_DELAY, DEFAULT_ALGORITHM, CosimError, Interrupted, run_system
 from .metrics import summarize
 from .observer import analyse, controller_values
 from .results import OutputError, read_csv, update_summary, write_csv
@@ -62,12 +62,15 @@ def _newest_source() -> float:
 
 def ensure_fmus(fmu_dir: str | Path | None = None, fmi: int | str | dict = 2) -> Path:
     """The folder of the FMUs of the FMI versions ``fmi`` asks for (see :func:`fmi_versions`), (re)building
-    the default FMUs first if any is missing or older than its sources. A build folder given explicitly is
-    used as it is, once its FMUs exist. For a mixed system the folder is ``<build>/mixed/<versions>``,
-    holding links to the FMUs of each version."""
+    the default FMUs first if any is missing or older than its sources. A build folder given explicitly must
+    exist; it is used as it is, its FMUs built into it if missing. For a mixed system the folder is
+    ``<build>/mixed/<versions>``, holding links to the FMUs of each version."""
     versions = fmi_versions(fmi)
     explicit = fmu_dir is not None
     root = Path(fmu_dir or DEFAULT_OUT)
+    if explicit and not root.is_dir():  # a mistyped folder is not a place to build a fresh set in
+        raise CosimError(f"--fmus {fmu_dir}: no such folder; build the FMUs there with 'auv-cosim build --out "
+                         f"{fmu_dir}', or leave --fmus out to use (and build) {DEFAULT_OUT}")
     paths = {c: fmu_folder(root, v) / f"{COMPONENTS[c]}.fmu" for c, v in versions.items()}
     missing = any(not p.exists() for p in paths.values())
     stale = not missing and not explicit and min(p.stat().st_mtime for p in paths.values()) < _newest_source()
@@ -126,10 +129,12 @@ def controlled_dofs(scenario: Scenario) -> list[str]:
 
 
 def run(scenario: str | Path | Scenario = "s1_nominal", laws=None, out: str | Path = "results",
-        algorithm: str = "jacobi", fmu_dir: str | Path | None = None, stop_time: float | None = None,
+        algorithm: str = DEFAULT_ALGORITHM, fmu_dir: str | Path | None = None, stop_time: float | None = None,
         progress: bool = True, overrides: dict | None = None, fmi: int | str | dict = 2, realtime: bool = False,
         rtf: float = 1.0, overrun: str = "catch-up") -> dict:
-    """Run one scenario for each law; returns {law: summary entry}. ``fmi`` chooses the FMI version of
+    """Run one scenario for each law; returns {law: summary entry}. The default coupling is the paper's
+    loop (:data:`cosim.master.DEFAULT_ALGORITHM`, as :func:`cosim.paper.reproduce`), so a run reproduces a
+    table's cell. ``fmi`` chooses the FMI version of
     the FMUs, per component if wanted (:func:`fmi_versions`). ``realtime`` paces each run at ``rtf``
     times real time with the ``overrun`` policy (:mod:`cosim.clock`); its timing goes to the entry's
     ``realtime`` and to ``OUT/<scenario>/realtime/<law>.csv`` and ``.png``.

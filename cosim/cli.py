@@ -12,7 +12,7 @@ from fmus.build import DEFAULT_OUT, RECIPES, VERSIONS
 
 from .clock import OVERRUN_POLICIES, check_rtf
 from .errors import CosimError, CosimWarning
-from .master import ALGORITHMS
+from .master import ALGORITHMS, DEFAULT_ALGORITHM
 from .studies.campaign import CampaignError
 from .studies.store import IdentityError
 from .studies.tank import TANK_FILE
@@ -47,6 +47,8 @@ def cmd_run(args) -> int:
         raise ValueError("--rtf and --overrun pace a run in real time: give --realtime too")
     pacing = dict(realtime=args.realtime, rtf=args.rtf or 1.0, overrun=args.overrun or OVERRUN_POLICIES[0])
     target = args.system or args.scenario
+    if args.stop is not None:
+        _check_stop(args.stop, target)
     try:
         if Path(target).suffix in SYSTEM_FILES:
             if args.law:
@@ -54,7 +56,7 @@ def cmd_run(args) -> int:
             entries = run_file(target, out=args.out, algorithm=args.algorithm, stop_time=args.stop,
                                progress=not args.quiet, **pacing)
         else:
-            entries = run(target, laws=_laws(args.law), out=args.out, algorithm=args.algorithm or "jacobi",
+            entries = run(target, laws=_laws(args.law), out=args.out, algorithm=args.algorithm or DEFAULT_ALGORITHM,
                           fmu_dir=args.fmus, stop_time=args.stop, progress=not args.quiet, fmi=args.fmi, **pacing)
     except CosimError as err:
         if err.result is None:
@@ -76,6 +78,18 @@ def cmd_run(args) -> int:
     return 1 if failed else 0
 
 
+def _check_stop(stop: float, target: str) -> None:
+    """--stop against the step of what it stops, refused naming --stop (not the scenario file it came with)."""
+    from .scenario import ScenarioError, check_horizon, load_scenario
+    from .ssp import read_ssd
+
+    step = (read_ssd(target) if Path(target).suffix in SYSTEM_FILES else load_scenario(target)).step_size
+    try:
+        check_horizon(stop, step, stop_name="--stop")
+    except ScenarioError as err:
+        raise ScenarioError(f"{err} (the step is {target}'s)" if "divide" in str(err) else str(err)) from None
+
+
 def cmd_paper(args) -> int:
     if args.tank:
         return _tank(args)
@@ -85,7 +99,7 @@ def cmd_paper(args) -> int:
             return 2
     from .paper import reproduce
 
-    tables = reproduce(args.out, algorithm=args.algorithm or "gauss-seidel", fmu_dir=args.fmus,
+    tables = reproduce(args.out, algorithm=args.algorithm or DEFAULT_ALGORITHM, fmu_dir=args.fmus,
                        progress=not args.quiet, fmi=args.fmi)
     print(tables.read_text())
     print(f"figures in {tables.parent / 'figures'}; tables in {tables}")
@@ -116,12 +130,30 @@ def cmd_validate(args) -> int:
     bad = 0
     for path in paths:
         if not Path(path).exists():
-            print(f"{path}: no such file", file=sys.stderr)
-            return 2
+            raise FileNotFoundError(f"{path}: no such file")
         messages = validate_fmu(str(path))
         bad += bool(messages)
         print(f"{path}: {'valid' if not messages else '; '.join(messages)}")
+        tool = _exporter_gap(path, messages)
+        if tool:
+            print(f"{path}: that is a known gap of {tool}'s exporter, not of your model: it writes no "
+                  "InitialUnknowns; the FMU still runs (our master, fmpy, libcosim and ecos take it)")
     return 1 if bad else 0
+
+
+# messages fmpy's validate_fmu gives every FMU an exporter writes, whatever the model: (tool, message prefix)
+EXPORTER_GAPS = (("PythonFMU", "ModelStructure/InitialUnknowns does not contain the expected set of variables"),)
+
+
+def _exporter_gap(path, messages: list[str]) -> str | None:
+    """The exporting tool, if every message is that tool's known gap (EXPORTER_GAPS)."""
+    from fmpy import read_model_description
+
+    if not messages:
+        return None
+    tool = read_model_description(str(path), validate=False).generationTool or ""
+    gaps = [prefix for name, prefix in EXPORTER_GAPS if tool.startswith(name)]
+    return tool if all(any(m.startswith(g) for g in gaps) for m in messages) else None
 
 
 def cmd_plot(args) -> int:
@@ -206,7 +238,8 @@ def parser() -> argparse.ArgumentParser:
 
     def fmus(sp, fmi_default="2"):
         sp.add_argument("--fmus", default=None, help=f"build folder of the FMUs (default {DEFAULT_OUT}, built if "
-                        "missing); FMI 3.0 ones are in its fmi3/")
+                        "missing); FMI 3.0 ones are in its fmi3/; a folder named here must exist (auv-cosim build "
+                        "--out DIR makes one)")
         sp.add_argument("--fmi", default=fmi_default, help="FMI version of the FMUs: 2 or 3, or per component for a "
                         f"mixed system, e.g. controller=3 (default {fmi_default or 'both'})")
 
@@ -214,8 +247,9 @@ def parser() -> argparse.ArgumentParser:
         sp.add_argument("--out", default=out_default, help=f"output folder (default {out_default})")
         fmus(sp)
         sp.add_argument("--algorithm", choices=ALGORITHMS, default=None,
-                        help=f"coupling scheme (default {default_algorithm}); the controller is told the command "
-                        "delay it imposes")
+                        help=f"coupling scheme (default {default_algorithm}); gauss-seidel steps the controller "
+                        "first, so it reads, computes and sends within one sample as on the paper's vehicle; jacobi "
+                        "is what libcosim and ecos run; the controller is told the command delay each imposes")
         sp.add_argument("--quiet", action="store_true", help="no progress lines")
 
     b = sub.add_parser("build", help="build every FMU, FMI 2.0 and FMI 3.0 (into OUT/fmi3)")
@@ -234,11 +268,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--overrun", choices=OVERRUN_POLICIES, default=None, help="with --realtime, after a step that "
                    f"ran past the next deadline: {OVERRUN_POLICIES[0]} (default) runs the due steps at once, skip "
                    "gives up the missed deadlines")
-    common(r, "results", "jacobi, or for a system file the one it records")
+    common(r, "results", f"{DEFAULT_ALGORITHM}, the paper's loop, as for paper; a system file: the one it records")
     r.set_defaults(func=cmd_run)
     pp = sub.add_parser("paper", help="the whole reproduction: scenarios 1-4, every law, figures, Tables 2-5; "
                         "with --tank, the tables over a distribution of pool conditions")
-    common(pp, "results/paper", "gauss-seidel; with --tank, the tank file's")
+    common(pp, "results/paper", f"{DEFAULT_ALGORITHM}, the paper's loop, as for run; with --tank, the tank file's")
     pp.add_argument("--tank", nargs="?", const=str(TANK_FILE), default=None, metavar="FILE",
                     help="run the tank distribution instead (default file: the paper's pool, "
                     f"{TANK_FILE.relative_to(TANK_FILE.parents[3])}) into OUT/tank; resumable")

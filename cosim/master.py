@@ -33,6 +33,10 @@ ALGORITHMS = ("jacobi", "gauss-seidel")
 # samples between a controller's command and its acting on the plant, under each algorithm with the
 # controller listed before the plant (the StaController's parameter 'delay')
 COMMAND_DELAY = {"jacobi": 1, "gauss-seidel": 0}
+# what `auv-cosim run` and `paper` (cosim.api.run, cosim.paper.reproduce) couple by: the loop the paper ran
+# (read, compute, send within one sample), so one run reproduces a table's cell. A system file of its own
+# runs under the coupling it records, else Jacobi (what libcosim and ecos run).
+DEFAULT_ALGORITHM = "gauss-seidel"
 
 
 @dataclass

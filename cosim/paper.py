@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .api import run
+from .master import DEFAULT_ALGORITHM
 from .plots import disturbance_figure, tracking_figure
 from .results import read_csv, read_summary
 from .scenario import PAPER_SCENARIOS, load_scenario
@@ -196,8 +197,8 @@ def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True
                            out / "figures" / "observer_gain_tradeoff.png")
 
 
-def reproduce(out: str | Path = "results/paper", algorithm: str = "gauss-seidel", fmu_dir=None, progress: bool = True,
-              stop_time: float | None = None, fmi=2) -> Path:
+def reproduce(out: str | Path = "results/paper", algorithm: str = DEFAULT_ALGORITHM, fmu_dir=None,
+              progress: bool = True, stop_time: float | None = None, fmi=2) -> Path:
     """Run every paper scenario with its laws, then write the figures and ``tables.md``. The default is
     the loop the paper ran: read, compute, send within one sample (Gauss-Seidel, controller first)."""
     out = Path(out)

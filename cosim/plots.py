@@ -16,23 +16,50 @@ from .results import read_csv  # noqa: E402
 COLORS = {"PD": "tab:blue", "PID": "tab:green", "RPD": "tab:red", "BS": "tab:blue", "RBS": "tab:red"}
 
 
+def force(d: np.ndarray, axis: str) -> tuple[np.ndarray, str]:
+    """The body force along ``axis`` a log holds: what the plant applied (``plant.tau_applied.*``, after its
+    saturation and thrusters), or else what the controller commanded (``controller.tau.*``)."""
+    for column, what in ((f"plant.tau_applied.{axis}", "applied"), (f"controller.tau.{axis}", "commanded")):
+        if column in d.dtype.names:
+            return d[column], what
+    raise KeyError(f"the log has neither plant.tau_applied.{axis} nor controller.tau.{axis}")
+
+
+def _pushes(d: np.ndarray) -> list[tuple[float, float]]:
+    """The intervals in which the disturbance pushes (any ``disturbance.w.*`` nonzero)."""
+    columns = [n for n in d.dtype.names if n.startswith("disturbance.w.")]
+    on = np.any([d[c] != 0.0 for c in columns], axis=0) if columns else np.zeros(len(d), bool)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], on.astype(int), [0]))))
+    t = d["time"]
+    return [(t[a], t[min(b, len(t) - 1)]) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def tracking_figure(title: str, logs: dict[str, np.ndarray], path: str | Path) -> Path:
-    """Depth (left) and yaw (right): tracking with the reference dashed, errors, control inputs."""
+    """Depth (left) and yaw (right): tracking with the reference dashed, errors, control inputs; the
+    disturbance's pushes shaded."""
     fig, ax = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
     first = next(iter(logs.values()))
     t = first["time"]
     ax[0, 0].plot(t, first["trajectory.eta_d.z"], "k--", lw=1.2, label="reference")
     ax[0, 1].plot(t, np.degrees(first["trajectory.eta_d.psi"]), "k--", lw=1.2, label="reference")
-    for law, d in logs.items():
+    for i, (start, end) in enumerate(_pushes(first)):
+        for a in ax.flat:
+            a.axvspan(start, end, color="tab:orange", alpha=0.15, lw=0, label="push" if i == 0 else None)
+    kinds = set()
+    for order, (law, d) in enumerate(logs.items()):
         style = {"color": COLORS.get(law), "lw": 1.0, "label": law}
         ax[0, 0].plot(d["time"], d["plant.eta.z"], **style)
         ax[0, 1].plot(d["time"], np.degrees(d["plant.eta.psi"]), **style)
         ax[1, 0].plot(d["time"], tracking_error(d, "z"), **style)
         ax[1, 1].plot(d["time"], tracking_error(d, "psi"), **style)
-        ax[2, 0].plot(d["time"], d["plant.tau_applied.Z"], **style)
-        ax[2, 1].plot(d["time"], d["plant.tau_applied.N"], **style)
+        for a, axis in ((ax[2, 0], "Z"), (ax[2, 1], "N")):
+            values, kind = force(d, axis)
+            kinds.add(kind)
+            # the first law's force on top: a noisy observer law drawn last would hide the others
+            a.plot(d["time"], values, **style, zorder=len(logs) - order + 2)
+    kind = " / ".join(sorted(kinds))
     labels = [("depth z [m]", "yaw psi [deg]"), ("depth error [m]", "yaw error [deg]"),
-              ("heave force tau_Z [N]", "yaw moment tau_N [N m]")]
+              (f"heave force tau_Z, {kind} [N]", f"yaw moment tau_N, {kind} [N m]")]
     for row, (left, right) in enumerate(labels):
         ax[row, 0].set_ylabel(left)
         ax[row, 1].set_ylabel(right)

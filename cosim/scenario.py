@@ -60,10 +60,10 @@ def check_name(name) -> str:
     return name
 
 
-def check_horizon(stop_time: float, step_size: float) -> int:
+def check_horizon(stop_time: float, step_size: float, stop_name: str = "stop_time") -> int:
     """The number of steps, if ``step_size`` divides ``stop_time`` to 1e-9 relative; else a ScenarioError
-    that says which values would."""
-    for key, value in (("stop_time", stop_time), ("step_size", step_size)):
+    that says which values would, calling the stop time ``stop_name`` (``--stop`` on the command line)."""
+    for key, value in ((stop_name, stop_time), ("step_size", step_size)):
         if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
                 and value > 0):
             raise ScenarioError(f"{key} = {value!r} must be a positive number")
@@ -74,8 +74,8 @@ def check_horizon(stop_time: float, step_size: float) -> int:
     below, above = math.floor(ratio), math.ceil(ratio)
     stops = [f"{k * step_size:g}" for k in (below, above) if k >= 1]
     steps_ = [f"{stop_time / k:g}" for k in (above, above + 1)]
-    raise ScenarioError(f"step_size = {step_size!r} does not divide stop_time = {stop_time!r} "
-                        f"({ratio:.6g} steps): use stop_time = {' or '.join(stops)}, or step_size = "
+    raise ScenarioError(f"step_size = {step_size!r} does not divide {stop_name} = {stop_time!r} "
+                        f"({ratio:.6g} steps): use {stop_name} = {' or '.join(stops)}, or step_size = "
                         f"{' or '.join(steps_)}")
 
 
@@ -251,18 +251,27 @@ def connections() -> list[Connection]:
     return cons
 
 
-def wire(fmus: dict[str, Path], foreign, where: str) -> list[Connection]:
+def _dof(con: Connection) -> str | None:
+    """The degree of freedom a connection to or from the controller carries (eta.z, nu.w, tau.Z: z)."""
+    if "controller" not in (con.start_element, con.end_element):
+        return None
+    key = (con.end_connector if con.end_element == "controller" else con.start_connector).rpartition(".")[2]
+    return next(DOFS[names.index(key)] for names in (DOFS, NU, FORCES) if key in names)
+
+
+def wire(fmus: dict[str, Path], foreign, where: str, controlled=DOFS) -> list[Connection]:
     """The interface's connections these FMUs can make. A plant without the measured ``y.<v>`` feeds
-    the controller its true ``eta.<v>``/``nu.<v>``. A ScenarioError names every controller input and
-    every command input of the plant that has no counterpart; a CosimWarning says which plant inputs
-    the disturbance cannot reach, which true state the controller reads, and which outputs of the
-    ``foreign`` components are left unused."""
+    the controller its true ``eta.<v>``/``nu.<v>``. A ScenarioError names every connection of a
+    ``controlled`` DOF that cannot be made (a controller input without a source, a command the plant does
+    not take); those of the other DOF are left out, the controller's inputs held at their start, 0, with
+    one CosimWarning naming them. CosimWarnings also say which plant inputs the disturbance cannot reach,
+    which true state the controller reads, and which outputs of the ``foreign`` components are unused."""
     variables = {c: _variables(str(p)) for c, p in fmus.items()}
 
     def has(comp, name, causality):
         return variables[comp].get(name, (None,))[0] == causality
 
-    made, missing, unreached, true_state = [], [], [], []
+    made, missing, held, unreached, true_state = [], [], [], [], []
     for con in connections():
         if con.start_connector.startswith("y.") and not has("plant", con.start_connector, "output") \
                 and has("plant", con.end_connector, "output"):
@@ -270,10 +279,10 @@ def wire(fmus: dict[str, Path], foreign, where: str) -> list[Connection]:
             con = replace(con, start_connector=con.end_connector)
         if has(con.start_element, con.start_connector, "output") and has(con.end_element, con.end_connector, "input"):
             made.append(con)
-        elif con.end_element == "controller" or con.start_element == "controller":
-            missing.append(con)
-        else:
+        elif _dof(con) is None:
             unreached.append(con.end_connector)
+        else:
+            (missing if _dof(con) in controlled else held).append(con)
     name = {c: f"{c} ({p.name})" for c, p in fmus.items()}
     if missing:
         raise ScenarioError(f"{where}: " + "; ".join(
@@ -281,10 +290,19 @@ def wire(fmus: dict[str, Path], foreign, where: str) -> list[Connection]:
             + (f" or {con.end_connector}" if con.start_connector.startswith("y.") else "")
             + f" for the controller's input {con.end_connector}" if con.end_element == "controller" else
             f"{name[con.end_element]} has no input {con.end_connector} for the controller's output "
-            f"{con.start_connector}" for con in missing) + " (README: Put the controller on your vehicle)")
+            f"{con.start_connector}" for con in missing)
+            + f" (controlled DOF: {', '.join(d for d in DOFS if d in controlled)}; docs/vehicle.md)")
     notes = []
     if true_state:
         notes.append(f"{name['plant']} has no measured y.*: the controller reads its true {', '.join(true_state)}")
+    if held:
+        inputs = [con.end_connector for con in held if con.end_element == "controller"]
+        outputs = [con.start_connector for con in held if con.start_element == "controller"]
+        free = ", ".join(d for d in DOFS if d not in controlled)
+        notes.append(f"{name['plant']} is left unconnected in the DOF the controller does not control ({free}): "
+                     + "; ".join(part for part in (
+                         inputs and f"the controller's inputs {', '.join(inputs)} are held at 0",
+                         outputs and f"its commands {', '.join(outputs)} are not taken") if part))
     if unreached:
         notes.append(f"{name['plant']} has no input {', '.join(unreached)}: the disturbance does not reach it")
     for comp in foreign:
@@ -380,7 +398,9 @@ def build_system(scenario: Scenario, law: str, fmu_dir: str | Path, base: Path |
     changes = [Change(float(change["at"]), comp, _typed(values, _variables(str(fmus[comp])),
                                                         f"{scenario.source}: changes[{i}].{comp}", fmus[comp]))
                for i, change in enumerate(scenario.changes, start=1) for comp, values in change.items() if comp != "at"]
-    return System(f"{scenario.name}_{law}", components, wire(fmus, scenario.fmus, scenario.source), 0.0,
+    ctrl = {**parameter_starts(fmus["controller"]), **next(c for c in components if c.name == "controller").parameters}
+    controlled = [d for d in DOFS if ctrl.get(f"controlled.{d}", True)]
+    return System(f"{scenario.name}_{law}", components, wire(fmus, scenario.fmus, scenario.source, controlled), 0.0,
                   float(scenario.stop_time), float(scenario.step_size), base=base, algorithm=algorithm,
                   changes=changes)
 

@@ -123,3 +123,46 @@ def test_run_takes_a_system_file_as_it_is_and_says_why_a_file_it_cannot_run_is_n
                          (tmp_path / "folder.ssd", "the system file cannot be read: Is a directory")):
         res = cli("run", "--scenario", target, "--out", tmp_path / "none")
         assert res.returncode == 2 and f"auv-cosim: error: {target}: {said}" in res.stderr, res.stderr
+
+
+def test_run_and_paper_default_to_the_one_coupling_the_help_states():
+    """One default for both, the paper's loop: a one-off run reproduces a table's cell (the numbers are
+    compared in test_master.py::test_paper_reproduction_end_to_end)."""
+    commands = next(a for a in parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name in ("run", "paper"):
+        algorithm = next(a for a in commands[name]._actions if a.dest == "algorithm")
+        assert algorithm.help.startswith("coupling scheme (default gauss-seidel, the paper's loop"), algorithm.help
+
+
+def test_a_bad_stop_names_stop_not_the_scenario_file(fmu_dir, capsys):
+    assert main(["run", "--scenario", "s2_parametric", "--stop", "-5", "--fmus", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err == "auv-cosim: error: --stop = -5.0 must be a positive number\n", err
+    assert main(["run", "--scenario", "s2_parametric", "--stop", "1.03", "--fmus", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("auv-cosim: error: step_size = 0.05 does not divide --stop = 1.03 (20.6 steps): use "
+                          "--stop = 1 or 1.05") and "s2_parametric.toml" not in err, err
+
+
+def test_every_error_has_the_one_prefix_and_a_missing_fmu_folder_is_not_built(tmp_path, capsys):
+    assert main(["validate", str(tmp_path / "nope.fmu")]) == 2
+    assert capsys.readouterr().err == f"auv-cosim: error: {tmp_path / 'nope.fmu'}: no such file\n"
+    typo = tmp_path / "fmsu"
+    assert main(["run", "--fmus", str(typo), "--stop", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"auv-cosim: error: --fmus {typo}: no such folder; build the FMUs there with 'auv-cosim "
+                          f"build --out {typo}'"), err
+    assert not typo.exists()  # nothing was built into the mistyped folder
+
+
+def test_validate_says_a_stock_pythonfmu_message_is_the_exporters_gap_and_the_fmu_runs(tmp_path, capsys):
+    from pythonfmu import FmuBuilder
+
+    FmuBuilder.build_FMU(Path(__file__).resolve().parent.parent / "examples" / "foreign_vehicle" / "vehicle.py",
+                         dest=tmp_path)
+    fmu = tmp_path / "ForeignVehicle.fmu"
+    assert main(["validate", str(fmu)]) == 1  # fmpy's verdict stands
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"{fmu}: ModelStructure/InitialUnknowns does not contain the expected set"), out
+    assert re.fullmatch(rf"{re.escape(str(fmu))}: that is a known gap of PythonFMU [0-9.]+'s exporter, not of your "
+                        r"model: it writes no InitialUnknowns; the FMU still runs \(.*\)", out[1]), out

@@ -104,8 +104,9 @@ def test_jacobi_with_delay_1_estimates_as_well_as_gauss_seidel_with_delay_0(fmus
 
 def test_levant_shortfall_words_in_full_and_k2_at_exactly_twice_l_falls_short():
     assert levant_shortfall("z", 10.0, 2.0, 1.0) == (
-        "K2.z = 2 is below what the declared L.z = 1 needs: K2/2 must exceed L, so K2 > 2 (0 % more); "
-        "convergence is not guaranteed")
+        "K2.z = 2 is below what the declared L.z = 1 needs: K2/2 must exceed L, so K2 > 2 (it is at the bound, not "
+        "above it); convergence is not guaranteed")
+    assert "so K2 > 2 (0.5 % more)" in levant_shortfall("z", 10.0, 1.99, 1.0)  # small, and not read as 0 %
     assert levant_shortfall("psi", 10.0, 4.4, 4.0) == (
         "K2.psi = 4.4 is below what the declared L.psi = 4 needs: K2/2 must exceed L, so K2 > 8 (82 % more); "
         "convergence is not guaranteed")
