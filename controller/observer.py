@@ -33,7 +33,7 @@ import math
 
 SCHEMES = ("implicit", "explicit")
 # Declared bounds on |d'| per DOF (m/s3, rad/s3): above the largest measured in the paper's scenarios
-# (0.82 m/s3 in depth and 3.3 rad/s3 in yaw, scenario 4's pushes, README), with 20 % to spare.
+# (0.82 m/s3 in depth and 3.3 rad/s3 in yaw, scenario 4's pushes, docs/observer.md), with 20 % to spare.
 DEFAULT_L = (1.0, 1.0, 1.0, 4.0, 4.0, 4.0)
 
 

@@ -2,7 +2,7 @@
 FMI master, and log the same columns as :func:`cosim.master.run_system` for comparison.
 
 libcosim's fixed-step algorithm steps every component, then transfers each output to the inputs
-connected to it: the Jacobi scheme, which is why our default matches it. It runs in this process,
+connected to it: the Jacobi scheme, which is why our `--algorithm jacobi` matches it. It runs in this process,
 as often as asked: the FMUs own their code, so loading them again after libcosim deleted its
 extracted copies is safe.
 """

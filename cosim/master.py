@@ -126,8 +126,8 @@ def run_system(
     for comp in system.components:
         if comp.source.startswith(PROXY_SCHEME):
             raise CosimError(f"component {comp.name!r} is an ecos proxy ({comp.source}): this master runs "
-                             "every FMU in its own process; run this system file with ecos (README, 'Components "
-                             "on other machines')")
+                             "every FMU in its own process; run this system file with ecos (docs/realtime.md, "
+                             "'Components on other machines')")
     if clock is not None and clock.step_size != system.step_size:
         raise CosimError(f"the clock paces steps of {clock.step_size!r} s; the system's step is "
                          f"{system.step_size!r} s")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .api import run
+from .errors import CosimWarning
 from .master import DEFAULT_ALGORITHM
 from .plots import disturbance_figure, tracking_figure
 from .results import read_csv, read_summary
@@ -38,7 +40,10 @@ def _cell(value, digits):
 
 
 def _table(title, metric, paper, ours, laws, scenarios, digits, units):
-    head = ["case"] + [f"{law} {d} {side}" for law in laws for d in DOF for side in ("ours", "paper")]
+    """A table of ``metric`` per scenario, law and DOF, ours beside the paper's; ours alone if ``paper`` is
+    empty (a measure the paper does not report)."""
+    sides = ("ours", "paper") if paper else ("ours",)
+    head = ["case"] + [f"{law} {d} {side}" if paper else f"{law} {d}" for law in laws for d in DOF for side in sides]
     lines = [f"### {title}", "", f"({units})", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for i, sc in enumerate(scenarios, start=1):
         row = [f"{i} ({sc})"]
@@ -46,14 +51,15 @@ def _table(title, metric, paper, ours, laws, scenarios, digits, units):
             for j, d in enumerate(DOF):
                 got = ours.get(sc, {}).get(law, {}).get(metric, {}).get(d)
                 ref = paper.get(sc, {}).get(law)
-                row += [_cell(got, digits), _cell(ref[j] if ref else None, digits)]
+                row += [_cell(got, digits)] + ([_cell(ref[j] if ref else None, digits)] if paper else [])
         lines.append("| " + " | ".join(row) + " |")
     return lines
 
 
 def _orderings(metric, paper, ours, pairs, scenarios):
     """For each (better, worse) pair: does the paper's ordering hold in ours?"""
-    lines = ["", "| case | DOF | comparison | paper | ours | |", "|---|---|---|---|---|---|"]
+    lines = ["", f"Does the paper's ordering of {metric.upper()} hold here? ('<': lower is better)", "",
+             "| case | DOF | comparison | paper | ours | verdict |", "|---|---|---|---|---|---|"]
     for sc in scenarios:
         for a, b in pairs:
             for j, d in enumerate(DOF):
@@ -130,7 +136,7 @@ def _table4(summary: dict, label: str = "") -> list[str]:
                          "z in m, psi in deg") + _orderings("rmse", PAPER_RMSE, summary, [("RBS", "BS")], sc)
 
 
-def tables_markdown(summary: dict, realistic: dict | None = None) -> str:
+def tables_markdown(summary: dict, realistic: dict | None = None, sweep: str | None = None) -> str:
     sc = list(PAPER_SCENARIOS)
     lines = ["# Tables 2-5: this simulation beside the paper's experiments", ""] + _agreement_line(summary)
     lines += _table2(summary)
@@ -139,9 +145,11 @@ def tables_markdown(summary: dict, realistic: dict | None = None) -> str:
     lines += _orderings("int", PAPER_INT, summary, [("RPD", "PD")], sc)
     lines += [""] + _table("Table 3b (this simulation only): chatter, the RMS of the applied force's change per "
                            "sample", "chatter", {}, summary, ("PD", "PID", "RPD", "BS", "RBS"), sc, 3,
-                           "depth in N, yaw in N m; the paper's column is empty: it reports no such measure")
+                           "depth in N, yaw in N m; the paper reports no such measure")
     lines += _table4(summary)
     lines += [""] + _observer_table(summary, sc)
+    if sweep:
+        lines += ["", sweep]
     if realistic:
         setting = "sensor chain and thrusters"
         lines += ["", "## Leonard's sensor chain and thrusters (plant sensors = 1, thrusters = 1)", ""]
@@ -180,6 +188,7 @@ def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True
     from .plots import tradeoff_figure
 
     errors: dict[tuple, list] = {}
+    below = set()
     for noise in (True, False):
         for factor in GAIN_FACTORS:
             sc = load_scenario("s4_pushes")
@@ -189,12 +198,25 @@ def gain_tradeoff(out: Path, algorithm: str, fmu_dir=None, progress: bool = True
             for d, L in zip(("z", "psi"), (DEFAULT_L[2], DEFAULT_L[5])):
                 gains[f"K1.{d}"], gains[f"K2.{d}"] = levant_gains(L * factor)
             sc.parameters.setdefault("controller", {}).update(gains)
-            entry = run(sc, laws=["RPD"], out=out / "gain_tradeoff", algorithm=algorithm, fmu_dir=fmu_dir,
-                        progress=progress, fmi=fmi)["RPD"]
+            with warnings.catch_warnings(record=True) as said:  # points below Levant's bound are the sweep's aim
+                warnings.simplefilter("always", CosimWarning)
+                entry = run(sc, laws=["RPD"], out=out / "gain_tradeoff", algorithm=algorithm, fmu_dir=fmu_dir,
+                            progress=progress, fmi=fmi)["RPD"]
+            for w in said:
+                if "convergence is not guaranteed" in str(w.message):
+                    below.add((str(w.message).partition(" ")[0], factor))  # "K2.z" and the point
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             for d in DOF:
                 errors.setdefault((d, noise), []).append((gains[f"K2.{d}"], entry["observer"]["rms"][d]))
-    return tradeoff_figure(errors, 4.0 * np.array((DEFAULT_L[2], DEFAULT_L[5])),
-                           out / "figures" / "observer_gain_tradeoff.png")
+    figure = tradeoff_figure(errors, 4.0 * np.array((DEFAULT_L[2], DEFAULT_L[5])),
+                             out / "figures" / "observer_gain_tradeoff.png")
+    points = sorted({factor for _, factor in below})
+    note = (f"The gain sweep ({figure.name}) ran K2 at {', '.join(f'{f:g}' for f in GAIN_FACTORS)} x the default; "
+            f"{len(points)} of those points ({', '.join(f'{f:g}' for f in points) or 'none'} x) are below Levant's "
+            "bound K2 > 2 L on purpose, to show what convergence they lose; the controller's warnings about them "
+            "are not repeated.")
+    return figure, note
 
 
 def reproduce(out: str | Path = "results/paper", algorithm: str = DEFAULT_ALGORITHM, fmu_dir=None,
@@ -213,10 +235,10 @@ def reproduce(out: str | Path = "results/paper", algorithm: str = DEFAULT_ALGORI
         real.parameters.setdefault("plant", {}).update(REALISTIC)
         run(real, out=out / "realistic", algorithm=algorithm, fmu_dir=fmu_dir, progress=progress,
             stop_time=stop_time, fmi=fmi)
-    gain_tradeoff(out, algorithm, fmu_dir, progress, fmi)
+    _, sweep = gain_tradeoff(out, algorithm, fmu_dir, progress, fmi)
     summary = read_summary(out)
     paper_figures(out)
     tables = out / "tables.md"
-    tables.write_text(tables_markdown(summary, read_summary(out / "realistic")))
+    tables.write_text(tables_markdown(summary, read_summary(out / "realistic"), sweep))
     (out / "paper_values.json").write_text(json.dumps({"rmse": PAPER_RMSE, "int": PAPER_INT}, indent=2) + "\n")
     return tables

@@ -1,4 +1,4 @@
-"""The README's table of the same controller FMU on both vehicles, regenerated from runs.
+"""The table of the same controller FMU on both vehicles (docs/vehicle.md), regenerated from runs.
 
     python -m cosim.vehicle_table [--out DIR]
 
@@ -19,10 +19,11 @@ ROWS = (  # (label, scenario, plant overrides)
 )
 
 
-def table(out: str = "results/vehicles") -> str:
+def table(out: str = "results/vehicles", fmu_dir=None) -> str:
     lines = ["| vehicle | law | RMSE z (m) | RMSE psi (deg) |", "|---|---|---|---|"]
     for i, (label, scenario, plant) in enumerate(ROWS):
-        entries = run(scenario, ["PD", "RPD"], out=f"{out}/{i}", progress=False, overrides={"plant": plant})
+        entries = run(scenario, ["PD", "RPD"], out=f"{out}/{i}", progress=False, overrides={"plant": plant},
+                      fmu_dir=fmu_dir)
         for law, entry in entries.items():
             rmse = entry["rmse"]
             lines.append(f"| {label} | {law} | {rmse['z']:.4f} | {rmse['psi']:.4f} |")

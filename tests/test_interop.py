@@ -246,7 +246,7 @@ def test_the_same_controller_fmu_tracks_on_the_bluerov2_by_parameters_only(fmu_d
     ssd = (tmp_path / "bluerov2_nominal" / "RPD.ssd").read_text()
     assert 'name="m"' in ssd and '<ssv:Real value="13.5"' in ssd  # the vehicle is in the system file
     print({law: {k: round(v, 4) for k, v in e["rmse"].items()} for law, e in entries.items()})
-    # with its eight T200s: their 0.6 N dead band makes PD limit-cycle in yaw (README, "Another vehicle");
+    # with its eight T200s: their 0.6 N dead band makes PD limit-cycle in yaw (docs/vehicle.md, "Another vehicle");
     # RPD keeps depth to millimetres and yaw within a degree
     assert entries["RPD"]["rmse"]["z"] < 0.005 and entries["RPD"]["rmse"]["psi"] < 1.5
     assert entries["RPD"]["rmse"]["psi"] < entries["PD"]["rmse"]["psi"] / 3

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from cosim.api import run
-from cosim.master import CosimError, run_system
+from cosim.master import DEFAULT_ALGORITHM, CosimError, run_system
 from cosim.metrics import summarize
 from cosim.results import read_csv, read_summary, write_csv
 from cosim.scenario import Scenario, ScenarioError, build_system, dump_scenario, load_scenario, write_system
@@ -310,8 +310,9 @@ def test_same_scenario_and_seed_give_bit_identical_csvs(fmu_dir, tmp_path):
 
 @pytest.mark.parametrize("scenario", ["s1_nominal", "s2_parametric", "s3_payload", "s4_pushes"])
 def test_reference_results_are_unchanged(fmu_dir, scenario):
-    """A behaviour change shows up here on purpose: regenerate with AUV_REGENERATE_REFERENCE=1."""
-    data = run_system(system_for(fmu_dir, scenario, stop=30.0)).data
+    """A behaviour change shows up here on purpose: regenerate with AUV_REGENERATE_REFERENCE=1. The files are
+    the default coupling's, the paper's loop (what `auv-cosim run` and `paper` run)."""
+    data = run_system(system_for(fmu_dir, scenario, stop=30.0, algorithm=DEFAULT_ALGORITHM)).data
     table = np.zeros(len(data), dtype=[(c, "f8") for c in REFERENCE_COLUMNS])
     for c in REFERENCE_COLUMNS:
         table[c] = data[c]
@@ -481,16 +482,27 @@ def test_paper_reproduction_end_to_end(fmu_dir, tmp_path):
     out = tmp_path / "paper"
     res = cli("paper", "--out", str(out), "--fmus", str(fmu_dir), "--quiet")
     assert res.returncode == 0, res.stderr
+    assert "warning" not in res.stderr, res.stderr  # the gain sweep's points below the bound are one line of tables
+    assert "4 of those points (0.0625, 0.125, 0.25, 0.5 x) are below Levant's bound" in res.stdout
+    one = cli("run", "--scenario", "s2_parametric", "--law", "RPD", "--out", str(tmp_path / "run"), "--fmus",
+              str(fmu_dir), "--quiet")
+    assert one.returncode == 0 and "warning" not in one.stderr, one.stderr
+    assert read_summary(tmp_path / "run")["s2_parametric"]["RPD"]["rmse"] == \
+        read_summary(out)["s2_parametric"]["RPD"]["rmse"]  # a one-off run is the table's cell
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert len(figures) == 8 and "observer_gain_tradeoff.png" in figures, figures
     tables = (out / "tables.md").read_text()
     assert all(f"Table {n}" in tables for n in (2, 3, 4, 5))
+    from cosim.docs import DOCS, PAPER, blocks, paper_tables
+
+    assert blocks((DOCS / "paper.md").read_text())[PAPER] == paper_tables(out), \
+        "docs/paper.md's tables are stale: python -m cosim.docs --paper results/paper"
     s = read_summary(out)
     rm = {sc: {law: v["rmse"] for law, v in laws.items()} for sc, laws in s.items()}
     print({sc: {law: round(v["z"], 4) for law, v in laws.items()} for sc, laws in rm.items()})
     # the paper's findings that its physics explain (scenario 1's RPD < PD in depth is not one here: with
     # the gains scenario 4's pushes need, the sensor noise through d_hat costs RPD as much as the model
-    # error costs PD; README, "Results beside the paper")
+    # error costs PD; docs/paper.md, "Results beside the paper")
     assert rm["s1_nominal_noise_free"]["RPD"]["z"] < rm["s1_nominal"]["PD"]["z"] / 5
     assert rm["s2_parametric"]["RPD"]["z"] < rm["s2_parametric"]["PD"]["z"] / 5
     assert rm["s2_parametric"]["RBS"]["z"] < rm["s2_parametric"]["BS"]["z"] / 5

@@ -34,7 +34,7 @@ def test_a_5_s_run_in_real_time_takes_5_s_and_logs_what_the_free_running_run_log
     """The run ends at its last deadline plus one wake-up: the schedule is absolute, so nothing adds up over
     the steps. The tolerance is three samples (150 ms), or the worst lateness this run itself recorded where
     that is larger: one wake-up, never a sum. Three samples alone would flake here: with five test suites
-    on the two cores a single step started 260 ms late (benchmarks/realtime.py, README)."""
+    on the two cores a single step started 260 ms late (benchmarks/realtime.py, docs/realtime.md)."""
     args = ["run", "--scenario", "s2_parametric", "--law", "RPD", "--stop", "5", "--fmus", str(fmu_dir), "--quiet"]
     assert main(args + ["--out", str(tmp_path / "free")]) == 0
     start = time.monotonic()

@@ -1,0 +1,43 @@
+site_name: AUV STA co-simulation
+site_description: FMI co-simulation of a super-twisting disturbance observer with PD/PID/backstepping control of an underwater vehicle
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - toc.follow
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
+  - admonition
+# each FMU's own documentation page becomes fmus/<model>.html (cosim/docs.py)
+hooks:
+  - cosim/docs.py
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+# Sections with room for pages written beside this one: the tank inference beside the tank, the shim beside
+# the FMU interface, the live stream beside real time, compiled kernels beside performance, mutation testing
+# beside development.
+nav:
+  - Home: index.md
+  - Reproduce the paper:
+      - Results beside the paper: paper.md
+      - The observer: observer.md
+      - The tank and fidelity: tank.md
+  - Your vehicle: vehicle.md
+  - Other FMI tools:
+      - Tool by tool: other-tools.md
+      - The FMU interface: fmu-interface.md
+  - Real time and remote:
+      - Real time and remote components: realtime.md
+  - Faults and currents: faults.md
+  - Campaigns and tuning: campaigns.md
+  - Command line: command-line.md
+  - Performance:
+      - Performance: performance.md
+  - Development:
+      - Tests and reference files: development.md
