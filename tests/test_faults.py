@@ -213,7 +213,7 @@ def test_a_bad_scenario_is_exit_2_and_writes_nothing(fmu_dir, tmp_path, edit, ne
 
 def test_a_stop_time_the_step_does_not_divide_is_refused_on_the_command_line(fmu_dir, tmp_path):
     res = cli("run", "--stop", "1.01", "--out", tmp_path / "out", "--fmus", fmu_dir)
-    assert res.returncode == 2 and "stop_time = 1 or 1.05" in res.stderr, res.stderr
+    assert res.returncode == 2 and "--stop = 1 or 1.05" in res.stderr, res.stderr  # named as the user gave it
 
 
 def test_an_fmu_that_is_not_a_zip_is_named(fmu_dir, tmp_path):
