@@ -34,6 +34,10 @@ ALGORITHMS = ("jacobi", "gauss-seidel")
 # samples between a controller's command and its acting on the plant, under each algorithm with the
 # controller listed before the plant (the StaController's parameter 'delay')
 COMMAND_DELAY = {"jacobi": 1, "gauss-seidel": 0}
+# what `auv-cosim run` and `paper` (cosim.api.run, cosim.paper.reproduce) couple by: the loop the paper ran
+# (read, compute, send within one sample), so one run reproduces a table's cell. A system file of its own
+# runs under the coupling it records, else Jacobi (what libcosim and ecos run).
+DEFAULT_ALGORITHM = "gauss-seidel"
 
 
 @dataclass
@@ -126,8 +130,8 @@ def run_system(
     for comp in system.components:
         if comp.source.startswith(PROXY_SCHEME):
             raise CosimError(f"component {comp.name!r} is an ecos proxy ({comp.source}): this master runs "
-                             "every FMU in its own process; run this system file with ecos (README, 'Components "
-                             "on other machines')")
+                             "every FMU in its own process; run this system file with ecos (docs/realtime.md, "
+                             "'Components on other machines')")
     if clock is not None and clock.step_size != system.step_size:
         raise CosimError(f"the clock paces steps of {clock.step_size!r} s; the system's step is "
                          f"{system.step_size!r} s")
