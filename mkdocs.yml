@@ -19,9 +19,6 @@ validation:
   links:
     not_found: warn
     anchors: warn
-# Sections with room for pages written beside this one: the tank inference beside the tank, the shim beside
-# the FMU interface, the live stream beside real time, compiled kernels beside performance, mutation testing
-# beside development.
 nav:
   - Home: index.md
   - Reproduce the paper:
@@ -32,8 +29,10 @@ nav:
   - Other FMI tools:
       - Tool by tool: other-tools.md
       - The FMU interface: fmu-interface.md
+      - What the binary guarantees a host: shim.md
   - Real time and remote:
       - Real time and remote components: realtime.md
+      - Scheduling and the live stream: live-stream.md
   - Faults and currents: faults.md
   - Campaigns and tuning: campaigns.md
   - Command line: command-line.md
