@@ -14,8 +14,8 @@ from .clock import OVERRUN_POLICIES, check_rtf
 from .errors import CosimError, CosimWarning
 from .master import ALGORITHMS
 from .studies.campaign import CampaignError
+from .studies.inference import INFERENCE_FILE
 from .studies.store import IdentityError
-from .studies.tank import TANK_FILE
 
 
 def _laws(text: str | None):
@@ -79,9 +79,9 @@ def cmd_run(args) -> int:
 def cmd_paper(args) -> int:
     if args.tank:
         return _tank(args)
-    for option in ("samples", "workers", "scheduler", "serial"):
+    for option in ("samples", "workers", "scheduler", "serial", "fixed_gains"):
         if getattr(args, option):
-            print(f"auv-cosim: error: --{option} goes with --tank", file=sys.stderr)
+            print(f"auv-cosim: error: --{option.replace('_', '-')} goes with --tank", file=sys.stderr)
             return 2
     from .paper import reproduce
 
@@ -93,16 +93,27 @@ def cmd_paper(args) -> int:
 
 
 def _tank(args) -> int:
+    from .studies.inference import load_inference, run_inference, tank_of
     from .studies.tank import load_tank, run_tank
 
-    tank = load_tank(args.tank, samples=args.samples)
-    if args.algorithm:
-        tank.algorithm = args.algorithm
     out = Path(args.out) / "tank"
-    result = run_tank(tank, out, fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler,
-                      serial=args.serial, progress=not args.quiet, fmi=args.fmi)
+    pool = dict(fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
+                progress=not args.quiet, fmi=args.fmi)
+    named = tank_of(args.tank)
+    if named is None or args.fixed_gains:  # the pool's conditions alone, with today's gains: the prior view
+        tank = load_tank(named or args.tank, samples=args.samples)
+        if args.algorithm:
+            tank.algorithm = args.algorithm
+        result = run_tank(tank, out, **pool)
+        what = "distribution"
+    else:
+        inference = load_inference(args.tank, samples=args.samples)
+        if args.algorithm:
+            inference.tank.algorithm = args.algorithm
+        result = run_inference(inference, out, **pool)
+        what = "prior, posterior and held-out predictions"
     print((out / "tank.md").read_text())
-    print(f"distribution in {result}; report in {out / 'tank.md'}; per-scenario runs in {out}/<scenario>")
+    print(f"{what} in {result}; report in {out / 'tank.md'}; runs in {out}")
     return 0
 
 
@@ -239,11 +250,15 @@ def parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("paper", help="the whole reproduction: scenarios 1-4, every law, figures, Tables 2-5; "
                         "with --tank, the tables over a distribution of pool conditions")
     common(pp, "results/paper", "gauss-seidel; with --tank, the tank file's")
-    pp.add_argument("--tank", nargs="?", const=str(TANK_FILE), default=None, metavar="FILE",
-                    help="run the tank distribution instead (default file: the paper's pool, "
-                    f"{TANK_FILE.relative_to(TANK_FILE.parents[3])}) into OUT/tank; resumable")
-    pp.add_argument("--samples", type=int, default=None, help="with --tank: draws of the pool's conditions "
-                    "(default: the file's)")
+    pp.add_argument("--tank", nargs="?", const=str(INFERENCE_FILE), default=None, metavar="FILE",
+                    help="instead, the pool's unknowns inferred from the tank's baselines and the observer's cells "
+                    "predicted out of sample (default file: "
+                    f"{INFERENCE_FILE.relative_to(INFERENCE_FILE.parents[3])}; a tank file runs its fixed-gain "
+                    "distribution) into OUT/tank; resumable")
+    pp.add_argument("--fixed-gains", action="store_true", help="with --tank: the pool's distribution with "
+                    "today's fixed gains (the prior view of before the inference)")
+    pp.add_argument("--samples", type=int, default=None, help="with --tank: prior draws (with --fixed-gains: "
+                    "draws of the pool's conditions; default: the file's)")
     pp.add_argument("--workers", type=int, default=None, help="with --tank: local Dask workers (default: one per "
                     "core)")
     pp.add_argument("--scheduler", default=None, help="with --tank: address of an existing Dask scheduler")

@@ -15,7 +15,7 @@ retries failed runs and runs the rest. ``results.csv`` is exported from the stor
     metrics = ["rmse.z", "rmse.psi", "int.z"]
 
     [parameters."plant.floater.B"]
-    distribution = "uniform"    # uniform (low, high) | normal (mean, std[, low, high])
+    distribution = "uniform"    # uniform (low, high) | loguniform (low, high) | normal (mean, std[, low, high])
     low = 0.0                   # | lognormal (mu, sigma[, low, high]) | choice (values)
     high = 18.0
 """
@@ -52,7 +52,7 @@ from ..scenario import (
 )
 from .store import FIXED, Store, export_csv
 
-DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal", "lognormal", "choice")
 METHODS = ("sobol", "random")
 KEYS = {"name", "scenario", "laws", "samples", "method", "seed", "metrics", "stop_time", "parameters"}
 SPEC_FIELDS = ("distribution", "low", "high", "mean", "std", "mu", "sigma", "values", "source")
@@ -93,8 +93,8 @@ class Uncertain:
         field_ = f"{where}: parameters.{self.target}"
         if self.distribution not in DISTRIBUTIONS:
             raise CampaignError(f"{field_}: distribution {self.distribution!r} is not one of {DISTRIBUTIONS}")
-        need = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mu", "sigma"),
-                "choice": ("values",)}[self.distribution]
+        need = {"uniform": ("low", "high"), "loguniform": ("low", "high"), "normal": ("mean", "std"),
+                "lognormal": ("mu", "sigma"), "choice": ("values",)}[self.distribution]
         for name in need:
             if getattr(self, name) in (None, ()):
                 raise CampaignError(f"{field_}: a {self.distribution} distribution needs {name!r}")
@@ -107,6 +107,8 @@ class Uncertain:
                 raise CampaignError(f"{field_}: {name} = {getattr(self, name)!r} must be > 0")
         if self.low is not None and self.high is not None and not self.low < self.high:
             raise CampaignError(f"{field_}: low = {self.low!r} must be below high = {self.high!r}")
+        if self.distribution == "loguniform" and not self.low > 0:
+            raise CampaignError(f"{field_}: a loguniform value is positive; low = {self.low!r} must be > 0")
         if self.distribution == "lognormal":
             for name in ("low", "high"):
                 bound = getattr(self, name)
@@ -127,6 +129,8 @@ class Uncertain:
             return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
         if self.distribution == "uniform":
             return self.low + u * (self.high - self.low)
+        if self.distribution == "loguniform":  # uniform in log: a scale known to within factors
+            return self.low * (self.high / self.low) ** u
         if self.distribution == "normal":
             base, transform = NormalDist(self.mean, self.std), float
             lo, hi = self.low, self.high
@@ -185,6 +189,20 @@ class Campaign:
         return {"name": self.name, "scenario": dump_scenario(self.scenario), "laws": list(self.laws),
                 "metrics": list(self.metrics), "method": self.method, "seed": self.seed, "algorithm": self.algorithm,
                 "parameters": [p.spec() for p in self.parameters], "fmus": fmu_guids}
+
+
+@dataclass
+class Given(Campaign):
+    """A campaign over draws given one by one (a posterior's, resampled) instead of drawn from its parameters'
+    distributions, which then only name the columns."""
+
+    given: list = field(default_factory=list)
+
+    def draws(self, n: int | None = None) -> list[dict]:
+        return [dict(d) for d in self.given[: self.samples if n is None else n]]
+
+    def identity(self, fmu_guids: dict[str, str]) -> dict:
+        return {**super().identity(fmu_guids), "given": self.given}
 
 
 def _plain(value):

@@ -25,7 +25,7 @@ from controller.laws import LAWS
 from ..master import ALGORITHMS
 from ..paper import PAPER_RMSE
 from ..scenario import COMPONENTS, SCENARIO_DIR, ScenarioError, load_scenario, read_toml
-from .campaign import METHODS, Campaign, CampaignError, Pool, Uncertain, check_parameters, parse_parameters
+from .campaign import METHODS, Campaign, CampaignError, Given, Pool, Uncertain, check_parameters, parse_parameters
 from .store import Store, write_atomically
 
 TANK_FILE = SCENARIO_DIR / "tank" / "leonard_pool.toml"
@@ -60,9 +60,10 @@ class Tank:
     inference: Inference | None = None
     source: str = "<memory>"
 
-    def campaigns(self) -> dict[str, Campaign]:
+    def campaigns(self, draws: list[dict] | None = None) -> dict[str, Campaign]:
         """One campaign per scenario, all with the same draws, the fixed values on top of the scenario's own
-        (each run's system is built for the tank's coupling, which tells the controller its delay)."""
+        (each run's system is built for the tank's coupling, which tells the controller its delay); with
+        ``draws``, those draws instead of the parameters' distributions."""
         out = {}
         for name, laws in self.scenarios.items():
             scenario = load_scenario(name)
@@ -71,8 +72,10 @@ class Tank:
             if self.stop_time is not None:
                 scenario.stop_time = self.stop_time
             scenario.validate()
-            out[name] = Campaign(f"{self.name}_{name}", scenario, list(laws), self.parameters, self.samples,
-                                 self.method, self.seed, METRICS, self.source, self.algorithm)
+            args = (f"{self.name}_{name}", scenario, list(laws), self.parameters,
+                    self.samples if draws is None else len(draws), self.method, self.seed, METRICS, self.source,
+                    self.algorithm)
+            out[name] = Campaign(*args) if draws is None else Given(*args, given=list(draws))
         return out
 
 

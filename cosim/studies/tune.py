@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -213,9 +214,10 @@ def default_gains(tuning: Tuning, fmu_dir: Path) -> dict:
 
 
 def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, scheduler=None, serial=False,
-               progress: bool = True, fmi=2) -> Path:
+               progress: bool = True, fmi=2, pool: Pool | None = None) -> Path:
     """Search to the trial budget (continuing what ``out`` holds), then evaluate the front and the
-    defaults on the held-out draws and write the outputs; returns report.md."""
+    defaults on the held-out draws and write the outputs; returns report.md. ``pool``, an open
+    :class:`Pool`, runs the trials (the other pool options are then its own)."""
     import optuna
 
     from ..api import ensure_fmus
@@ -249,7 +251,7 @@ def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, sche
     if progress:
         print(f"[tune] {tuning.name}: {done} trials kept in {out / 'study.db'}, {max(0, tuning.trials - done)} to "
               f"run on {len(tune_set)} draws each", file=sys.stderr)
-    with Pool(fmu_dir, workers, scheduler, serial) as pool:
+    with nullcontext(pool) if pool is not None else Pool(fmu_dir, workers, scheduler, serial) as pool:
         while done < tuning.trials:
             trial = study.ask(distributions)
             values, _ = evaluate(tuning, pool, trial.params, tune_set, draws)

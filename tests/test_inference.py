@@ -1,0 +1,148 @@
+"""The tank inference: its ABC step from first principles, its file, and a small run end to end in which the
+observer laws' tank values are replaced and nothing before the comparison moves."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from cosim.paper import PAPER_RMSE
+from cosim.studies.campaign import CampaignError
+from cosim.studies.inference import (
+    INFERENCE_FILE,
+    abc_weights,
+    baseline_cells,
+    effective_sample_size,
+    load_inference,
+    observed,
+    resample,
+    run_inference,
+    schedule,
+    weighted_percentiles,
+)
+
+
+def test_abc_on_a_normal_model_gives_its_known_posterior_mean_and_variance():
+    """theta ~ N(mu0, tau^2), y | theta ~ N(theta, sigma^2); a Gaussian kernel of width h on y makes the ABC
+    posterior exactly the one of y0 ~ N(theta, sigma^2 + h^2): normal, with mean and variance in closed form.
+    Checked within 4 Monte-Carlo standard errors of the weighted sample (from its ESS)."""
+    rng = np.random.default_rng(3)
+    mu0, tau, sigma, h, y0, n = 1.0, 2.0, 1.0, 0.5, 3.0, 400_000
+    theta = rng.normal(mu0, tau, n)
+    y = theta + rng.normal(0.0, sigma, n)
+    w = abc_weights(y[:, None], np.array([y0]), h)
+    s2 = sigma ** 2 + h ** 2
+    var = 1.0 / (1.0 / tau ** 2 + 1.0 / s2)
+    mean = var * (mu0 / tau ** 2 + y0 / s2)
+    ess = effective_sample_size(w)
+    m = np.sum(w * theta) / np.sum(w)
+    v = np.sum(w * (theta - m) ** 2) / np.sum(w)
+    print(f"ESS {ess:.0f}: mean {m:.4f} (exact {mean:.4f}), variance {v:.4f} (exact {var:.4f})")
+    assert abs(m - mean) < 4 * math.sqrt(var / ess)
+    assert abs(v - var) < 4 * var * math.sqrt(2 / ess)
+    # the same through the surrogate's form: a per-summary spread adds to the tolerance in quadrature
+    w2 = abc_weights(y[:, None], np.array([y0]), math.sqrt(h ** 2 - 0.3 ** 2), spread=np.array([0.3]))
+    assert np.allclose(w2, w, rtol=1e-12)
+
+
+def test_an_infinite_tolerance_gives_the_prior():
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(-1.0, 4.0, 5000)
+    y = np.column_stack([theta + rng.normal(size=5000), rng.normal(size=5000)])
+    w = abc_weights(y, np.array([10.0, -3.0]), math.inf)
+    assert np.all(w == 1.0)
+    assert weighted_percentiles(theta, w) == weighted_percentiles(theta, np.ones_like(theta))
+    assert effective_sample_size(w) == pytest.approx(5000, rel=1e-12)
+
+
+def test_equal_weights_have_an_effective_sample_size_equal_to_their_number():
+    for n, value in ((1, 1.0), (37, 0.3), (1000, 7e-9)):
+        assert effective_sample_size(np.full(n, value)) == pytest.approx(n, rel=1e-12)
+    assert effective_sample_size(np.array([1.0, 0.0, 0.0, 0.0])) == 1.0
+
+
+def test_the_schedule_stops_at_the_smallest_tolerance_whose_ess_reaches_the_target():
+    rng = np.random.default_rng(1)
+    y = rng.normal(size=(4000, 2))
+    tolerances = [2.0, 1.0, 0.5, 0.25, 0.1]
+    ess = {t: effective_sample_size(abc_weights(y, np.zeros(2), t)) for t in tolerances}
+    assert all(ess[a] > ess[b] for a, b in zip(tolerances, tolerances[1:]))
+    target = (ess[0.5] + ess[0.25]) / 2
+    tolerance, w, e = schedule(y, np.zeros(2), 0.0, tolerances, target)
+    assert tolerance == 0.5 and e == pytest.approx(ess[0.5])
+    assert schedule(y, np.zeros(2), 0.0, tolerances, 1e9)[0] == 2.0  # none reaches it: the widest
+
+
+def test_resampling_follows_the_weights():
+    w = np.array([0.0, 1.0, 3.0, 0.0])
+    picks = resample(w, 4000, seed=2)
+    assert set(picks) == {1, 2} and np.mean(picks == 2) == pytest.approx(0.75, abs=1e-3)
+
+
+def test_the_evidence_is_the_baselines_only():
+    inference = load_inference()
+    cells = baseline_cells(inference.prior_tank().scenarios)
+    assert len(cells) == 16 and {law for _, law, _ in cells} == {"PD", "PID", "BS"}
+    assert observed(cells)[0] == pytest.approx(math.log(0.0151))
+    with pytest.raises(ValueError, match="held out"):
+        observed([("s1_nominal", "RPD", "z")])
+    assert inference.held_out() == [["s1_nominal", "RPD"], ["s1_nominal", "RBS"], ["s2_parametric", "RPD"],
+                                    ["s2_parametric", "RBS"], ["s3_payload", "RPD"], ["s4_pushes", "RPD"]]
+    assert all(p.source.strip() for p in inference.prior)
+
+
+def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
+    text = INFERENCE_FILE.read_text().replace('tank = "leonard_pool.toml"',
+                                              f'tank = "{INFERENCE_FILE.parent / "leonard_pool.toml"}"')
+    for old, new, message in (("low = 10.0", "low = -1.0", "loguniform value is positive"),
+                              ("check = 0.2 ", "check = 1.5 ", "check = 1.5"),
+                              ('law = "RPD"', 'law = "PD"', "law = 'PD'")):
+        path = tmp_path / "bad.toml"
+        path.write_text(text.replace(old, new, 1))
+        with pytest.raises(CampaignError, match=message):
+            load_inference(path)
+
+
+def _small(stop_time=3.0):
+    inference = load_inference(samples=6)
+    inference.tank.stop_time = stop_time
+    inference.surrogate_draws, inference.ess_min = 256, 2.0
+    inference.posterior_draws, inference.prior_view = 3, 2
+    t = inference.tuning
+    t.draws, t.held_out, t.trials = 2, 1, 2
+    return inference
+
+
+def test_the_observer_laws_tank_values_steer_nothing_before_the_comparison(fmus, tmp_path, monkeypatch):
+    """A small run end to end; then the same with RPD's and RBS's tank values replaced by other numbers (the
+    prior runs reused, everything after them recomputed): posterior, ESS, tuned gains and predictions equal;
+    only the comparison with the tank moves."""
+    fmu_dir = next(iter(fmus.values())).parent
+    first = json.loads(run_inference(_small(), tmp_path / "a", fmu_dir=fmu_dir, serial=True,
+                                     progress=False).read_text())
+    shutil.copytree(tmp_path / "a" / "prior", tmp_path / "b" / "prior")
+    changed = copy.deepcopy(PAPER_RMSE)
+    for laws in changed.values():
+        for law in ("RPD", "RBS"):
+            if law in laws:
+                laws[law] = (0.5, 9.0)
+    for sc in PAPER_RMSE:
+        monkeypatch.setitem(PAPER_RMSE, sc, changed[sc])
+    second = json.loads(run_inference(_small(), tmp_path / "b", fmu_dir=fmu_dir, serial=True,
+                                      progress=False).read_text())
+    for key in ("posterior", "ess", "held_out", "claims_posterior", "gains_posterior", "conditions_posterior",
+                "claims"):
+        assert second[key] == first[key], key
+    assert second["observer_gains"]["gains"] == first["observer_gains"]["gains"]
+    assert second["abc"]["best_fit"] == first["abc"]["best_fit"]
+    assert set(first["gains_posterior"]) == {"Kp.z", "Kd.z", "Kp.psi", "Kd.psi", "Ki.z", "Ki.psi", "Lambda.z",
+                                             "Upsilon.z", "Lambda.psi", "Upsilon.psi"}
+    band = first["posterior"]["s4_pushes"]["RPD"]["z"]
+    assert 0 < band["p5"] <= band["p50"] <= band["p95"]
+    assert "(held out)" in (tmp_path / "a" / "tank.md").read_text()
+    assert "0.5000" in (tmp_path / "b" / "tank.md").read_text()  # the replaced values reach the comparison
