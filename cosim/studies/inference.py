@@ -29,6 +29,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from controller.laws import ROBUST
 
+from ..errors import CosimWarning
 from ..paper import PAPER_RMSE
 from ..scenario import load_scenario, read_toml
 from .campaign import CampaignError, Pool, Uncertain, _plain, check_parameters, parse_parameters, run_campaign
@@ -280,6 +282,7 @@ class Surrogate:
 
 def fit_surrogate(x: np.ndarray, y: np.ndarray, check: float, seed: int) -> Surrogate:
     """Train on all but the last ``check`` share of the draws, check on those (fresh to the surrogate)."""
+    from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
@@ -292,7 +295,9 @@ def fit_surrogate(x: np.ndarray, y: np.ndarray, check: float, seed: int) -> Surr
         kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(np.ones(x.shape[1]), (0.05, 100.0)) + \
             WhiteKernel(0.05, (1e-5, 1.0))
         gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=0, random_state=seed)
-        gp.fit(x[train], y[train, k])
+        with warnings.catch_warnings():  # a length scale at its bound is an input the cell ignores: expected
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gp.fit(x[train], y[train, k])
         residual = gp.predict(x[test]) - y[test, k]
         models.append(gp)
         errors.append(float(np.sqrt(np.mean(residual ** 2))))
@@ -404,7 +409,10 @@ def run_inference(inference: Inference, out: str | Path, fmu_dir=None, workers: 
     for campaign in prior.campaigns().values():
         check_parameters(campaign, fmu_dir)
     stages = _Stages(progress)
-    with Pool(fmu_dir, workers, scheduler, serial) as pool:
+    with Pool(fmu_dir, workers, scheduler, serial) as pool, warnings.catch_warnings():
+        # the tuning searches below Levant's condition on purpose (it is sufficient, not necessary), and the
+        # prediction runs what it picked: a warning per run would bury the progress lines
+        warnings.filterwarnings("ignore", message=".*convergence is not guaranteed", category=CosimWarning)
         campaigns = prior.campaigns()
         stages.begin(1, "prior draws", f"{prior.samples} draws x {sum(len(c.laws) for c in campaigns.values())} "
                      "baseline runs")
