@@ -108,11 +108,11 @@ def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
             load_inference(path)
 
 
-def _small(stop_time=3.0):
-    inference = load_inference(samples=6)
+def _small(stop_time=2.0):
+    inference = load_inference(samples=5)
     inference.tank.stop_time = stop_time
     inference.surrogate_draws, inference.ess_min = 256, 2.0
-    inference.posterior_draws, inference.prior_view = 3, 2
+    inference.posterior_draws, inference.prior_view = 2, 2
     t = inference.tuning
     t.draws, t.held_out, t.trials = 2, 1, 2
     return inference

@@ -437,9 +437,25 @@ def run_inference(inference: Inference, out: str | Path, fmu_dir=None, workers: 
         for folder, (draws, _) in views.items():
             view = inference.view_tank(folder, len(draws), observer["gains"])
             for name, campaign in view.campaigns(draws).items():
+                if folder == "prior_view" and (out / "prior" / name).is_dir():
+                    _reuse(out / "prior" / name, campaign, out / folder / name, fmu_dir)
                 run_campaign(campaign, out / folder / name, fmu_dir=fmu_dir, progress=progress, pool=pool)
         stages.end(f"runs in {out / 'posterior'} and {out / 'prior_view'}")
     return write_inference_report(inference, out, posterior, observer, stages.times)
+
+
+def _reuse(prior: Path, campaign, folder: Path, fmu_dir: Path) -> None:
+    """Copy into a prior view's store the baseline runs stage 1 made of the same draws: the same runs (the
+    observer's gains, all the view adds, act in RPD and RBS only), so they are not made twice."""
+    from .campaign import fmu_guids
+
+    with Store(prior) as source:
+        rows = [r for r in source.rows(campaign.samples) if r["status"] == "ok" and r["law"] in campaign.laws]
+    with Store(folder, campaign.identity(fmu_guids(fmu_dir))) as store:
+        held = {(r["sample"], r["law"]) for r in store.rows()}
+        for row in rows:
+            if (row["sample"], row["law"]) not in held:
+                store.add(row)
 
 
 def write_inference_report(inference: Inference, out: Path, posterior: dict, observer: dict,
