@@ -146,3 +146,16 @@ def test_the_observer_laws_tank_values_steer_nothing_before_the_comparison(fmus,
     assert 0 < band["p5"] <= band["p50"] <= band["p95"]
     assert "(held out)" in (tmp_path / "a" / "tank.md").read_text()
     assert "0.5000" in (tmp_path / "b" / "tank.md").read_text()  # the replaced values reach the comparison
+
+
+def test_the_default_tank_run_is_the_inference_and_fixed_gains_go_with_tank_only(tmp_path):
+    import subprocess
+    import sys
+
+    from cosim.studies.inference import tank_of
+    from cosim.studies.tank import TANK_FILE
+
+    assert tank_of(INFERENCE_FILE) == TANK_FILE and tank_of(TANK_FILE) is None
+    res = subprocess.run([sys.executable, "-m", "cosim.cli", "paper", "--fixed-gains", "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "--fixed-gains goes with --tank" in res.stderr
