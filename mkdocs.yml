@@ -25,6 +25,7 @@ nav:
       - Results beside the paper: paper.md
       - The observer: observer.md
       - The tank and fidelity: tank.md
+      - The unknowns inferred: inference.md
   - Your vehicle: vehicle.md
   - Other FMI tools:
       - Tool by tool: other-tools.md
