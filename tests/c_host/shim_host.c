@@ -3,8 +3,10 @@
  * process is a failure too). Usage:
  *   shim_host TEST FMI UNZIPDIR MODEL_IDENTIFIER TOKEN SPEC
  * TEST: threads, systemexit, lasttraceback, fatal, afterfatal, escaped, nullarrays, nvalues, race, reset,
- * integer, format, retake (tests/test_shim_hardening.py says what each checks). SPEC: the variables, as
- * api.h reads them. */
+ * integer, format, retake (tests/test_shim_hardening.py says what each checks); or speed, which is no test
+ * but prints the cost of a get, a set and a doStep. SPEC: the variables, as api.h reads them. */
+#include <time.h>
+
 #include "api.h"
 
 static Api api;
@@ -313,6 +315,44 @@ static int retake(void) {
     return 0;
 }
 
+/* Not a test: the cost of a get, a set and a doStep through the shim, in ns per call, each the best of 25
+ * batches (the least disturbed by other processes), printed for comparing two builds of the shim. */
+static double ns_now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return 1e9 * ts.tv_sec + ts.tv_nsec;
+}
+
+static int speed(void) {
+    void *c = started("speed");
+    EXPECT(c, "instantiation failed");
+    unsigned outs[6], ins[6];
+    size_t no = 0, ni = 0;
+    for (size_t k = 0; k < spec.n; k++) {
+        if (spec.v[k].kind == 'r' && spec.v[k].causality == 'o' && no < 6) outs[no++] = spec.v[k].vr;
+        if (spec.v[k].kind == 'r' && spec.v[k].causality == 'i' && ni < 6) ins[ni++] = spec.v[k].vr;
+    }
+    double y[6] = {0}, best[3] = {1e300, 1e300, 1e300}, t = 0.0;
+    const int batch[3] = {20000, 20000, 200};
+    for (int round = 0; round < 25; round++) {
+        for (int kind = 0; kind < 3; kind++) {
+            if (kind == 1 && !ni) continue;
+            double start = ns_now();
+            for (int k = 0; k < batch[kind]; k++) {
+                if (kind == 0) get_real(&api, c, outs, no, y, no);
+                else if (kind == 1) set_real(&api, c, ins, ni, y, ni);
+                else do_step(&api, c, t, 0.05), t += 0.05;
+            }
+            double each = (ns_now() - start) / batch[kind];
+            if (each < best[kind]) best[kind] = each;
+        }
+    }
+    printf("speed: get of %zu Reals %.1f ns, set of %zu Reals %.1f ns, doStep %.0f ns\n", no, best[0], ni,
+           ni ? best[1] : 0.0, best[2]);
+    inst_free(&api, c);
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc != 7) {
         fprintf(stderr, "usage: shim_host TEST FMI UNZIPDIR MODEL_IDENTIFIER TOKEN SPEC\n");
@@ -339,6 +379,7 @@ int main(int argc, char **argv) {
                  : strcmp(test, "integer") == 0       ? integer()
                  : strcmp(test, "format") == 0        ? format()
                  : strcmp(test, "retake") == 0        ? retake()
+                 : strcmp(test, "speed") == 0         ? speed()
                                                       : 2;
     if (failed == 2) fprintf(stderr, "no test %s\n", test);
     if (!failed) printf("passed %s\n", test);
