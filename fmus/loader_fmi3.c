@@ -284,10 +284,10 @@ EXPORT fmi3Status fmi3Reset(fmi3Instance c) {
 /* The checks every get and set of values makes before the table or the runtime sees it. */
 #define ARRAYS_CHECKED(name)                                                                     \
     Instance *in = (Instance *)c;                                                                \
-    if (!in) return fmi3Error;                                                                   \
-    if (in->fatal) return fmi3Fatal;                                                             \
-    if (nv != nvr) return refuse(in, #name, "%zu values for %zu value references of scalars", nv, nvr); \
-    if (nvr && (!vr || !v)) return refuse(in, #name, "NULL value-reference or value array with n > 0");
+    if (__builtin_expect(!in || in->fatal || nv != nvr || (nvr && (!vr || !v)), 0))              \
+        return !in ? fmi3Error : in->fatal ? fmi3Fatal                                           \
+             : nv != nvr ? refuse(in, #name, "%zu values for %zu value references of scalars", nv, nvr) \
+                         : refuse(in, #name, "NULL value-reference or value array with n > 0");
 /* a get or set of scalars answered from the table where it allows (`value` converts one value), else
  * forwarded; an Int32 read (`integer`) of a value no fmi3Int32 can hold is refused */
 #define GET(name, T, kind, value, integer)                                                       \
