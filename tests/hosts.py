@@ -299,12 +299,16 @@ class ShimHosts:
     there with its spec; the shim rebuilt from ``sources`` (fmus/ of this checkout by default) when a sanitizer
     or other sources are asked for, else the one the FMU was built with."""
 
-    def __init__(self, folder: Path, sanitizer: str | None = None, sources: Path | None = None):
+    def __init__(self, folder: Path, sanitizer: str | None = None, sources: Path | None = None,
+                 hosts: ShimHosts | None = None):
         self.folder, self.sanitizer, self.sources = folder, sanitizer, sources
         compile_flags, link, self.env = SANITIZERS[sanitizer] if sanitizer else ((), (), {})
         folder.mkdir(parents=True, exist_ok=True)
-        self.shim_host = compile_host(folder, source="shim_host.c", flags=compile_flags + link)
-        self.fuzz = compile_host(folder, source="fuzz.c", flags=compile_flags + link)
+        if hosts:  # the same hosts, compiled once, for another shim
+            self.shim_host, self.fuzz = hosts.shim_host, hosts.fuzz
+        else:
+            self.shim_host = compile_host(folder, source="shim_host.c", flags=compile_flags + link)
+            self.fuzz = compile_host(folder, source="fuzz.c", flags=compile_flags + link)
         self.compile_flags = compile_flags
 
     def prepare(self, fmu: Path) -> list[str]:

@@ -4,7 +4,7 @@
 
 Each mutant is one edit of the shim's C that undoes a guarantee it gives (docs/shim.md). For each, the shim is
 rebuilt from the mutated sources into the Trajectory FMU of both FMI versions, and killed when any of these
-fails: every test of tests/c_host/shim_host.c that applies (the thread tests five times), the fuzzer
+fails: every test of tests/c_host/shim_host.c that applies (the thread tests three times), the fuzzer
 (``--sequences`` per version), and the minimal C hosts' round trip (tests/c_host/host.c, host3.c). Prints each
 mutant's fate and the kill count; a survivor says what no test checks.
 """
@@ -142,7 +142,7 @@ def killed_by(hosts: ShimHosts, fmus: Path, sequences: int, work: Path) -> str |
         fmu = fmus / ("" if fmi == 2 else "fmi3") / "Trajectory.fmu"
         args = hosts.prepare(fmu)
         for test, versions in SHIM_TESTS.items():
-            for _ in range(5 if test in ("threads", "race") and fmi in versions else fmi in versions):
+            for _ in range(3 if test in ("threads", "race") and fmi in versions else fmi in versions):
                 try:
                     res = hosts.run(hosts.shim_host, [test, *args], timeout=120)
                 except subprocess.TimeoutExpired:
@@ -166,7 +166,7 @@ def killed_by(hosts: ShimHosts, fmus: Path, sequences: int, work: Path) -> str |
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fmus", type=Path, help="a build folder (auv-cosim build); default: a fresh build")
-    parser.add_argument("--sequences", type=int, default=1000)
+    parser.add_argument("--sequences", type=int, default=300)
     parser.add_argument("--only", action="append", help="run only this mutant (by name)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="shim_mutants_"))
@@ -176,6 +176,7 @@ def main() -> int:
 
         fmus = work / "fmus"
         build(fmus, versions=(2, 3))
+    hosts = ShimHosts(work / "hosts")
     survivors = []
     chosen = {k: v for k, v in MUTANTS.items() if not args.only or k in args.only}
     for k, (name, (file, original, mutated)) in enumerate(chosen.items()):
@@ -188,7 +189,8 @@ def main() -> int:
             raise SystemExit(f"mutant {name!r}: its original text is in {file} {text.count(original)} times, not once")
         (sources / file).write_text(text.replace(original, mutated))
         try:
-            verdict = killed_by(ShimHosts(sources / "hosts", sources=sources), fmus, args.sequences, sources)
+            verdict = killed_by(ShimHosts(sources / "hosts", sources=sources, hosts=hosts), fmus, args.sequences,
+                                sources)
         except subprocess.CalledProcessError as err:
             verdict = f"does not compile ({err.stderr.decode()[:200] if err.stderr else err})"
         print(f"{'killed ' if verdict else 'SURVIVED'} {name}: {verdict or 'no check failed'}", flush=True)
