@@ -67,12 +67,12 @@ MUTANTS = {
         'if (n && !v) return refuse'),
     'FMI 3.0 NULL values forwarded': (
         'loader_fmi3.c',
-        'if (nvr && (!vr || !v)) return refuse',
-        'if (nvr && !vr) return refuse'),
+        '(nvr && (!vr || !v)), 0))',
+        '(nvr && !vr), 0))'),
     'FMI 3.0 nValues unchecked': (
         'loader_fmi3.c',
-        '    if (nv != nvr) return refuse',
-        '    if (0) return refuse'),
+        'in->fatal || nv != nvr ||',
+        'in->fatal ||'),
     'FMI 2.0 calls after Fatal forwarded': (
         'loader_fmi2.c',
         '        if (in->fatal) return fmi2Fatal;',
