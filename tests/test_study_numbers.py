@@ -253,27 +253,28 @@ def report_store(folder, rows, laws=("PD", "RPD"), metrics=("rmse.z", "int.z"), 
 
 
 def test_a_campaign_reports_paired_differences_as_later_law_minus_the_first_and_the_share_it_is_lower(tmp_path):
-    """Four draws. RMSE: RPD below PD in draws 0, 1, 2 by 1, 2, 3 mm and above in 3 by 2 mm: RPD - PD is
-    -1, -2, -3, +2 mm, mean -1 mm, lower in 3 of 4. INT: RPD 5 N s above PD in every draw: mean +5, lower in
-    none, the bootstrap's interval a point. A mutant that takes PD - RPD, or counts d > 0 or d <= 0, gives
-    other numbers."""
-    pd_z, rpd_z = [0.010, 0.020, 0.030, 0.040], [0.009, 0.018, 0.027, 0.042]
+    """Five draws. RMSE: RPD below PD in draws 0, 1, 2 by 1, 2, 3 mm, above in 3 by 2 mm, equal in 4: RPD - PD
+    is -1, -2, -3, +2, 0 mm, mean -0.8 mm, lower in 3 of 5. INT: RPD 5 N s above PD in every draw: mean +5,
+    lower in none, the bootstrap's interval a point. A mutant that takes PD - RPD, or counts d > 0 or
+    d <= 0, gives other numbers."""
+    pd_z, rpd_z = [0.010, 0.020, 0.030, 0.040, 0.050], [0.009, 0.018, 0.027, 0.042, 0.050]
     rows = []
-    for s in range(4):
+    for s in range(5):
         rows.append({"sample": s, "law": "PD", "rmse.z": pd_z[s], "int.z": 100.0 + s, "plant.floater.B": float(s)})
         rows.append({"sample": s, "law": "RPD", "rmse.z": rpd_z[s], "int.z": 105.0 + s, "plant.floater.B": float(s)})
-    summary = summarize(report_store(tmp_path / "c", rows))
-    assert list(summary["paired"]) == ["RPD - PD"]
+    summary = summarize(report_store(tmp_path / "c", rows, samples=5))
+    assert summary["campaign"] == "hand" and list(summary["paired"]) == ["RPD - PD"]
     z, energy = summary["paired"]["RPD - PD"]["rmse.z"], summary["paired"]["RPD - PD"]["int.z"]
-    assert z["n"] == 4 and z["mean"] == pytest.approx(-0.001) and z["better_fraction"] == 0.75
+    assert z["n"] == 5 and z["mean"] == pytest.approx(-0.0008) and z["better_fraction"] == 0.6
     assert z["ci95"][0] < z["mean"] < z["ci95"][1]
     assert energy["mean"] == pytest.approx(5.0) and energy["better_fraction"] == 0.0
     assert energy["ci95"] == pytest.approx([5.0, 5.0])
     stats = summary["laws"]["PD"]["rmse.z"]
-    # 10, 20, 30, 40 mm: median 25, p5 at index 0.15 is 11.5, p95 at 2.85 is 38.5, worst 40, mean 25
-    assert stats == pytest.approx({"n": 4, "median": 0.025, "p5": 0.0115, "p95": 0.0385, "worst": 0.04,
-                                   "mean": 0.025})
-    assert (summary["runs"], summary["ok"], summary["failed"]) == (8, 8, [])
+    # 10, 20, 30, 40, 50 mm: median 30, p5 at index 0.2 is 12, p95 at 3.8 is 48, worst 50, mean 30
+    assert stats == pytest.approx({"n": 5, "median": 0.03, "p5": 0.012, "p95": 0.048, "worst": 0.05,
+                                   "mean": 0.03})
+    assert (summary["runs"], summary["ok"], summary["failed"]) == (10, 10, [])
+    assert summarize(tmp_path / "c") == summary  # the bootstrap's intervals too: the same rows, the same report
 
 
 def test_a_campaign_report_leaves_out_failed_runs_and_nan_and_ranks_the_worst_draws(tmp_path):
@@ -429,13 +430,17 @@ def test_fault_success_counts_the_exact_mcnemar_p_and_the_failure_sets_by_hand()
 
 
 def test_a_one_sided_table_of_discordant_pairs_gives_the_binomial_tail_and_a_set_no_law_survives():
-    """Only RPD succeeds in all 4 discordant pairs: p = 2 / 2^4 = 0.125. Set (2,) is survived by neither.
-    With no discordant pair, p = 1."""
-    result = analyse(fault_campaign(), fault_rows({"PD": [True, False, False, False, False, False],
-                                                   "RPD": [True, True, True, True, False, False]}))
+    """Only RPD succeeds in the 3 discordant pairs (samples 1-3): p = 2 / 2^3 = 0.25. Set (2,) (samples 4, 5)
+    is survived by neither; PD's run of sample 5 is missing, which counts as not survived and leaves that
+    sample out of the pairs. With no discordant pair, p = 1."""
+    rows = fault_rows({"PD": [True, False, False, False, False, False],
+                       "RPD": [True, True, True, True, False, False]})
+    rows = [r for r in rows if (r["sample"], r["law"]) != (5, "PD")]  # a run missing from the store
+    result = analyse(fault_campaign(), rows)
     assert (result["mcnemar"]["only_PD"], result["mcnemar"]["only_RPD"]) == (0, 3)
     assert result["mcnemar"]["p"] == pytest.approx(2 / 8)
-    assert result["no_law_survives"] == [[2]]
+    assert result["no_law_survives"] == [[2]]  # the missing run counts as not survived
+    assert result["laws"]["PD"]["n"] == 5  # and the pairs leave its sample out
     same = analyse(fault_campaign(), fault_rows({"PD": [True, False] * 3, "RPD": [True, False] * 3}))
     assert same["mcnemar"]["p"] == 1.0 and same["mcnemar"]["difference"] == 0.0
     assert same["mcnemar"]["difference_ci95"] == (0.0, 0.0)
