@@ -467,3 +467,22 @@ def test_a_run_succeeds_when_every_criterion_metric_is_at_or_below_its_bound():
     assert not success({"status": "ok", "rmse.z": "", "emax.z": 0.01}, criterion)  # not computed
     assert not success({"status": "ok", "rmse.z": None, "emax.z": 0.01}, criterion)
     assert not success({"status": "ok", "rmse.z": NAN, "emax.z": 0.01}, criterion)
+
+
+def test_the_reports_bootstraps_are_seeded_so_the_same_rows_give_the_same_report(monkeypatch, tmp_path):
+    """On few draws the bootstrap's quantiles fall on the same discrete means whatever the seed, so equal
+    reports alone would not show an unseeded generator: every generator the reports make is asked for with a
+    seed."""
+    seeds = []
+    real = np.random.default_rng
+
+    def spy(seed=None):
+        seeds.append(seed)
+        return real(seed)
+
+    monkeypatch.setattr(np.random, "default_rng", spy)
+    analyse(fault_campaign(), fault_rows({"PD": [True, False] * 3, "RPD": [True] * 6}))
+    rows = [{"sample": s, "law": law, "rmse.z": 0.01 * (s + 1) + (0.001 if law == "RPD" else 0.0), "int.z": 1.0,
+             "plant.floater.B": 0.0} for s in range(4) for law in ("PD", "RPD")]
+    summarize(report_store(tmp_path / "c", rows))
+    assert len(seeds) >= 3 and None not in seeds
