@@ -14,6 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
+from cosim.studies import faults as faults_module
+from cosim.studies import report as report_module
 from cosim.studies.campaign import Uncertain
 from cosim.studies.faults import FaultCampaign, analyse, bootstrap_rate, success
 from cosim.studies.report import bootstrap_ci, summarize
@@ -474,15 +476,23 @@ def test_the_reports_bootstraps_are_seeded_so_the_same_rows_give_the_same_report
     reports alone would not show an unseeded generator: every generator the reports make is asked for with a
     seed."""
     seeds = []
-    real = np.random.default_rng
 
-    def spy(seed=None):
-        seeds.append(seed)
-        return real(seed)
+    class Numpy:
+        """numpy as the two report modules see it, with its generator's constructor recording the seed."""
 
-    monkeypatch.setattr(np.random, "default_rng", spy)
+        class random:
+            @staticmethod
+            def default_rng(seed=None):
+                seeds.append(seed)
+                return np.random.default_rng(seed)
+
+        def __getattr__(self, name):
+            return getattr(np, name)
+
+    monkeypatch.setattr(faults_module, "np", Numpy())
+    monkeypatch.setattr(report_module, "np", Numpy())
     analyse(fault_campaign(), fault_rows({"PD": [True, False] * 3, "RPD": [True] * 6}))
     rows = [{"sample": s, "law": law, "rmse.z": 0.01 * (s + 1) + (0.001 if law == "RPD" else 0.0), "int.z": 1.0,
              "plant.floater.B": 0.0} for s in range(4) for law in ("PD", "RPD")]
     summarize(report_store(tmp_path / "c", rows))
-    assert len(seeds) >= 3 and None not in seeds
+    assert len(seeds) == 3 and None not in seeds  # the fault analysis, and each paired metric's interval
