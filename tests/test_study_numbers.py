@@ -215,11 +215,16 @@ def test_the_written_report_holds_the_same_numbers_and_the_subset_of_the_tank_fi
     assert set(public) == {"s1_nominal", "s2_parametric", "claims", "samples"}
     assert public["samples"] == 5 and public["s1_nominal"]["PD"]["rmse_measured"]["z"]["p95"] == pytest.approx(0.0144)
     md = (out / "tank.md").read_text()
-    assert "inside our 5-95 % band in **5 of 14** cells" in md
-    assert "within a factor of 3 of it in **11 of 14**" in md
-    assert "reproduced by our medians in **3 of 4** comparisons" in md
+    whole = md.split("## An inference")[0]  # the subset's counts follow, of other draws
+    assert "inside our 5-95 % band in **5 of 14** cells" in whole
+    assert "within a factor of 3 of it in **11 of 14**" in whole
+    assert "reproduced by our medians in **3 of 4** comparisons" in whole
     assert f"| {CLAIMS[0].text} | 0.60 |" in md and f"| {CLAIMS[10].text} | 0.67 |" in md
     assert "| s1_nominal | psi | BS, RBS | BS | RBS (**differs**) |" in md
+    header = "| claim | p (share of paired draws where it holds) | 95 % bootstrap interval | draws |"
+    assert header + "\n|---|---|---|---|\n" in md
+    low, high = summarize_tank(tank, out)["claims"][0]["ci"]
+    assert f"| {CLAIMS[0].text} | 0.60 | [{low:.2f}, {high:.2f}] | 5 |" in md and f"{low:.2f}" != f"{high:.2f}"
     assert "The 2 draws that meet it:" in md and "plant.trim.B > 0" in md
     conditioned = md.split("## An inference")[1]
     assert f"| {CLAIMS[0].text} | 0.50 |" in conditioned
@@ -233,14 +238,29 @@ def test_drivers_are_the_parameters_whose_rank_correlation_is_at_least_the_bound
     rank differences 38: rho = 1 - 6 * 38 / 120 = -0.9), c 1 4 2 5 3 (10: 0.5), e 2 5 1 3 4 (16: 0.2, below
     0.3) and f is constant. Sorted by |rho|: a, b, c."""
     metric = {s: float(s + 1) for s in range(5)}
-    ranks = {"a": [1, 2, 3, 4, 5], "b": [5, 4, 3, 1, 2], "c": [1, 4, 2, 5, 3], "e": [2, 5, 1, 3, 4],
+    # named so that their alphabetical order is not their order by |rho|
+    ranks = {"c": [1, 2, 3, 4, 5], "a": [5, 4, 3, 1, 2], "b": [1, 4, 2, 5, 3], "e": [2, 5, 1, 3, 4],
              "f": [7, 7, 7, 7, 7]}
     draws = {s: {name: float(r[s]) for name, r in ranks.items()} for s in range(5)}
     found = drivers(metric, draws)
-    assert [name for name, _ in found] == ["a", "b", "c"]
+    assert [name for name, _ in found] == ["c", "a", "b"]
     assert [rho for _, rho in found] == pytest.approx([1.0, -0.9, 0.5])
-    assert [name for name, _ in drivers(metric, draws, least=0.1)] == ["a", "b", "c", "e"]
+    assert [name for name, _ in drivers(metric, draws, least=0.1)] == ["c", "a", "b", "e"]
     assert drivers({s: 1.0 for s in range(5)}, draws) == []  # a metric that does not move
+    # two values are enough to move together: ranks 2, 2, 2, 4.5, 4.5 against 1-5 give rho = 0.866
+    two = {s: {"g": float(s >= 3)} for s in range(5)}
+    assert [name for name, _ in drivers(metric, two)] == ["g"]
+    assert [name for name, _ in drivers({s: float(s >= 3) for s in range(5)}, draws)] == ["c", "a", "b"]
+
+
+def test_the_store_hands_back_every_run_in_sample_and_law_order_or_the_first_samples(tmp_path):
+    with Store(tmp_path, identity={"name": "s"}) as store:
+        for s, law in ((2, "PD"), (0, "RPD"), (1, "PD"), (0, "PD")):
+            store.add({"sample": s, "law": law, "status": "ok"})
+        store.set_meta("samples", 2)
+        assert [(r["sample"], r["law"]) for r in store.rows()] == [(0, "PD"), (0, "RPD"), (1, "PD"), (2, "PD")]
+        assert [(r["sample"], r["law"]) for r in store.rows(1)] == [(0, "PD"), (0, "RPD")]
+        assert store.meta("samples") == 2 and store.meta("absent") is None and store.count() == 4
 
 
 # -- campaign reports -----------------------------------------------------------------------------------
