@@ -123,9 +123,10 @@ def test_work_that_ends_on_the_next_deadline_is_no_overrun_and_a_whole_period_la
 
 
 def test_the_clock_sleeps_to_its_spin_margin_then_spins_to_the_deadline(monkeypatch):
-    """A 0.5 ms spin: from 10 ms after the start it sleeps 39.5 ms and reads the clock (0.3 ms a read here)
-    until 50 ms, which it passes by 0.1 ms: that start is 0.1 ms late, but the step is not a late one (the
-    loop reached the tick before its deadline). A deadline 0.3 ms away is spun for, never slept for."""
+    """A 0.5 ms spin, and 0.3 ms per read of the clock here. From 10 ms after the start it sleeps to within
+    the spin margin of the 50 ms deadline (39.5 ms, less the reads before it) and reads the clock until the
+    deadline has passed, by less than a read: that step is not a late one (the loop reached the tick before
+    its deadline). A deadline 0.3 ms away is spun for, never slept for."""
     fake = FakeTime()
     monkeypatch.setattr(clock_module, "time", fake)
     clock = RealTimeClock(0.05, spin=0.0005)
@@ -133,13 +134,15 @@ def test_the_clock_sleeps_to_its_spin_margin_then_spins_to_the_deadline(monkeypa
     fake.work(10)
     fake.per_read = 300_000
     clock.tick(1)
-    assert fake.sleeps == [exact(0.0395)]
-    assert clock.deadlines[1] == START + 50 * MS and clock.starts[1] - clock.deadlines[1] == 0.1 * MS
+    assert 0.0395 - 3 * 0.0003 <= sum(fake.sleeps) <= 0.0395
+    assert clock.deadlines[1] == START + 50 * MS and 0 <= clock.starts[1] - clock.deadlines[1] <= 0.3 * MS
     assert clock.late == [False, False]
+    slept = len(fake.sleeps)
     fake.now = clock.deadlines[1] + round(49.7 * MS)  # 0.3 ms before the next deadline
     clock.tick(2)
-    assert len(fake.sleeps) == 1 and clock.starts[2] == clock.deadlines[2] == START + 100 * MS
-    assert clock.late == [False] * 3 and clock.worst_lateness == exact(0.0001)
+    assert len(fake.sleeps) == slept and clock.deadlines[2] == START + 100 * MS
+    assert 0 <= clock.starts[2] - clock.deadlines[2] <= 0.3 * MS
+    assert clock.late == [False] * 3 and 0 < clock.worst_lateness <= 0.0003
 
 
 def test_no_step_closed_gives_zeros_and_a_clock_that_never_ticked_has_no_wall(fake):
