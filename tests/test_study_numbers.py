@@ -14,6 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
+from cosim.studies import faults as faults_module
+from cosim.studies import report as report_module
 from cosim.studies.campaign import Uncertain
 from cosim.studies.faults import FaultCampaign, analyse, bootstrap_rate, success
 from cosim.studies.report import bootstrap_ci, summarize
@@ -213,11 +215,16 @@ def test_the_written_report_holds_the_same_numbers_and_the_subset_of_the_tank_fi
     assert set(public) == {"s1_nominal", "s2_parametric", "claims", "samples"}
     assert public["samples"] == 5 and public["s1_nominal"]["PD"]["rmse_measured"]["z"]["p95"] == pytest.approx(0.0144)
     md = (out / "tank.md").read_text()
-    assert "inside our 5-95 % band in **5 of 14** cells" in md
-    assert "within a factor of 3 of it in **11 of 14**" in md
-    assert "reproduced by our medians in **3 of 4** comparisons" in md
+    whole = md.split("## An inference")[0]  # the subset's counts follow, of other draws
+    assert "inside our 5-95 % band in **5 of 14** cells" in whole
+    assert "within a factor of 3 of it in **11 of 14**" in whole
+    assert "reproduced by our medians in **3 of 4** comparisons" in whole
     assert f"| {CLAIMS[0].text} | 0.60 |" in md and f"| {CLAIMS[10].text} | 0.67 |" in md
     assert "| s1_nominal | psi | BS, RBS | BS | RBS (**differs**) |" in md
+    header = "| claim | p (share of paired draws where it holds) | 95 % bootstrap interval | draws |"
+    assert header + "\n|---|---|---|---|\n" in md
+    low, high = summarize_tank(tank, out)["claims"][0]["ci"]
+    assert f"| {CLAIMS[0].text} | 0.60 | [{low:.2f}, {high:.2f}] | 5 |" in md and f"{low:.2f}" != f"{high:.2f}"
     assert "The 2 draws that meet it:" in md and "plant.trim.B > 0" in md
     conditioned = md.split("## An inference")[1]
     assert f"| {CLAIMS[0].text} | 0.50 |" in conditioned
@@ -231,14 +238,29 @@ def test_drivers_are_the_parameters_whose_rank_correlation_is_at_least_the_bound
     rank differences 38: rho = 1 - 6 * 38 / 120 = -0.9), c 1 4 2 5 3 (10: 0.5), e 2 5 1 3 4 (16: 0.2, below
     0.3) and f is constant. Sorted by |rho|: a, b, c."""
     metric = {s: float(s + 1) for s in range(5)}
-    ranks = {"a": [1, 2, 3, 4, 5], "b": [5, 4, 3, 1, 2], "c": [1, 4, 2, 5, 3], "e": [2, 5, 1, 3, 4],
+    # named so that their alphabetical order is not their order by |rho|
+    ranks = {"c": [1, 2, 3, 4, 5], "a": [5, 4, 3, 1, 2], "b": [1, 4, 2, 5, 3], "e": [2, 5, 1, 3, 4],
              "f": [7, 7, 7, 7, 7]}
     draws = {s: {name: float(r[s]) for name, r in ranks.items()} for s in range(5)}
     found = drivers(metric, draws)
-    assert [name for name, _ in found] == ["a", "b", "c"]
+    assert [name for name, _ in found] == ["c", "a", "b"]
     assert [rho for _, rho in found] == pytest.approx([1.0, -0.9, 0.5])
-    assert [name for name, _ in drivers(metric, draws, least=0.1)] == ["a", "b", "c", "e"]
+    assert [name for name, _ in drivers(metric, draws, least=0.1)] == ["c", "a", "b", "e"]
     assert drivers({s: 1.0 for s in range(5)}, draws) == []  # a metric that does not move
+    # two values are enough to move together: ranks 2, 2, 2, 4.5, 4.5 against 1-5 give rho = 0.866
+    two = {s: {"g": float(s >= 3)} for s in range(5)}
+    assert [name for name, _ in drivers(metric, two)] == ["g"]
+    assert [name for name, _ in drivers({s: float(s >= 3) for s in range(5)}, draws)] == ["c", "a", "b"]
+
+
+def test_the_store_hands_back_every_run_in_sample_and_law_order_or_the_first_samples(tmp_path):
+    with Store(tmp_path, identity={"name": "s"}) as store:
+        for s, law in ((2, "PD"), (0, "RPD"), (1, "PD"), (0, "PD")):
+            store.add({"sample": s, "law": law, "status": "ok"})
+        store.set_meta("samples", 2)
+        assert [(r["sample"], r["law"]) for r in store.rows()] == [(0, "PD"), (0, "RPD"), (1, "PD"), (2, "PD")]
+        assert [(r["sample"], r["law"]) for r in store.rows(1)] == [(0, "PD"), (0, "RPD")]
+        assert store.meta("samples") == 2 and store.meta("absent") is None and store.count() == 4
 
 
 # -- campaign reports -----------------------------------------------------------------------------------
@@ -253,27 +275,28 @@ def report_store(folder, rows, laws=("PD", "RPD"), metrics=("rmse.z", "int.z"), 
 
 
 def test_a_campaign_reports_paired_differences_as_later_law_minus_the_first_and_the_share_it_is_lower(tmp_path):
-    """Four draws. RMSE: RPD below PD in draws 0, 1, 2 by 1, 2, 3 mm and above in 3 by 2 mm: RPD - PD is
-    -1, -2, -3, +2 mm, mean -1 mm, lower in 3 of 4. INT: RPD 5 N s above PD in every draw: mean +5, lower in
-    none, the bootstrap's interval a point. A mutant that takes PD - RPD, or counts d > 0 or d <= 0, gives
-    other numbers."""
-    pd_z, rpd_z = [0.010, 0.020, 0.030, 0.040], [0.009, 0.018, 0.027, 0.042]
+    """Five draws. RMSE: RPD below PD in draws 0, 1, 2 by 1, 2, 3 mm, above in 3 by 2 mm, equal in 4: RPD - PD
+    is -1, -2, -3, +2, 0 mm, mean -0.8 mm, lower in 3 of 5. INT: RPD 5 N s above PD in every draw: mean +5,
+    lower in none, the bootstrap's interval a point. A mutant that takes PD - RPD, or counts d > 0 or
+    d <= 0, gives other numbers."""
+    pd_z, rpd_z = [0.010, 0.020, 0.030, 0.040, 0.050], [0.009, 0.018, 0.027, 0.042, 0.050]
     rows = []
-    for s in range(4):
+    for s in range(5):
         rows.append({"sample": s, "law": "PD", "rmse.z": pd_z[s], "int.z": 100.0 + s, "plant.floater.B": float(s)})
         rows.append({"sample": s, "law": "RPD", "rmse.z": rpd_z[s], "int.z": 105.0 + s, "plant.floater.B": float(s)})
-    summary = summarize(report_store(tmp_path / "c", rows))
-    assert list(summary["paired"]) == ["RPD - PD"]
+    summary = summarize(report_store(tmp_path / "c", rows, samples=5))
+    assert summary["campaign"] == "hand" and list(summary["paired"]) == ["RPD - PD"]
     z, energy = summary["paired"]["RPD - PD"]["rmse.z"], summary["paired"]["RPD - PD"]["int.z"]
-    assert z["n"] == 4 and z["mean"] == pytest.approx(-0.001) and z["better_fraction"] == 0.75
+    assert z["n"] == 5 and z["mean"] == pytest.approx(-0.0008) and z["better_fraction"] == 0.6
     assert z["ci95"][0] < z["mean"] < z["ci95"][1]
     assert energy["mean"] == pytest.approx(5.0) and energy["better_fraction"] == 0.0
     assert energy["ci95"] == pytest.approx([5.0, 5.0])
     stats = summary["laws"]["PD"]["rmse.z"]
-    # 10, 20, 30, 40 mm: median 25, p5 at index 0.15 is 11.5, p95 at 2.85 is 38.5, worst 40, mean 25
-    assert stats == pytest.approx({"n": 4, "median": 0.025, "p5": 0.0115, "p95": 0.0385, "worst": 0.04,
-                                   "mean": 0.025})
-    assert (summary["runs"], summary["ok"], summary["failed"]) == (8, 8, [])
+    # 10, 20, 30, 40, 50 mm: median 30, p5 at index 0.2 is 12, p95 at 3.8 is 48, worst 50, mean 30
+    assert stats == pytest.approx({"n": 5, "median": 0.03, "p5": 0.012, "p95": 0.048, "worst": 0.05,
+                                   "mean": 0.03})
+    assert (summary["runs"], summary["ok"], summary["failed"]) == (10, 10, [])
+    assert summarize(tmp_path / "c") == summary  # the bootstrap's intervals too: the same rows, the same report
 
 
 def test_a_campaign_report_leaves_out_failed_runs_and_nan_and_ranks_the_worst_draws(tmp_path):
@@ -429,13 +452,17 @@ def test_fault_success_counts_the_exact_mcnemar_p_and_the_failure_sets_by_hand()
 
 
 def test_a_one_sided_table_of_discordant_pairs_gives_the_binomial_tail_and_a_set_no_law_survives():
-    """Only RPD succeeds in all 4 discordant pairs: p = 2 / 2^4 = 0.125. Set (2,) is survived by neither.
-    With no discordant pair, p = 1."""
-    result = analyse(fault_campaign(), fault_rows({"PD": [True, False, False, False, False, False],
-                                                   "RPD": [True, True, True, True, False, False]}))
+    """Only RPD succeeds in the 3 discordant pairs (samples 1-3): p = 2 / 2^3 = 0.25. Set (2,) (samples 4, 5)
+    is survived by neither; PD's run of sample 5 is missing, which counts as not survived and leaves that
+    sample out of the pairs. With no discordant pair, p = 1."""
+    rows = fault_rows({"PD": [True, False, False, False, False, False],
+                       "RPD": [True, True, True, True, False, False]})
+    rows = [r for r in rows if (r["sample"], r["law"]) != (5, "PD")]  # a run missing from the store
+    result = analyse(fault_campaign(), rows)
     assert (result["mcnemar"]["only_PD"], result["mcnemar"]["only_RPD"]) == (0, 3)
     assert result["mcnemar"]["p"] == pytest.approx(2 / 8)
-    assert result["no_law_survives"] == [[2]]
+    assert result["no_law_survives"] == [[2]]  # the missing run counts as not survived
+    assert result["laws"]["PD"]["n"] == 5  # and the pairs leave its sample out
     same = analyse(fault_campaign(), fault_rows({"PD": [True, False] * 3, "RPD": [True, False] * 3}))
     assert same["mcnemar"]["p"] == 1.0 and same["mcnemar"]["difference"] == 0.0
     assert same["mcnemar"]["difference_ci95"] == (0.0, 0.0)
@@ -462,3 +489,30 @@ def test_a_run_succeeds_when_every_criterion_metric_is_at_or_below_its_bound():
     assert not success({"status": "ok", "rmse.z": "", "emax.z": 0.01}, criterion)  # not computed
     assert not success({"status": "ok", "rmse.z": None, "emax.z": 0.01}, criterion)
     assert not success({"status": "ok", "rmse.z": NAN, "emax.z": 0.01}, criterion)
+
+
+def test_the_reports_bootstraps_are_seeded_so_the_same_rows_give_the_same_report(monkeypatch, tmp_path):
+    """On few draws the bootstrap's quantiles fall on the same discrete means whatever the seed, so equal
+    reports alone would not show an unseeded generator: every generator the reports make is asked for with a
+    seed."""
+    seeds = []
+
+    class Numpy:
+        """numpy as the two report modules see it, with its generator's constructor recording the seed."""
+
+        class random:
+            @staticmethod
+            def default_rng(seed=None):
+                seeds.append(seed)
+                return np.random.default_rng(seed)
+
+        def __getattr__(self, name):
+            return getattr(np, name)
+
+    monkeypatch.setattr(faults_module, "np", Numpy())
+    monkeypatch.setattr(report_module, "np", Numpy())
+    analyse(fault_campaign(), fault_rows({"PD": [True, False] * 3, "RPD": [True] * 6}))
+    rows = [{"sample": s, "law": law, "rmse.z": 0.01 * (s + 1) + (0.001 if law == "RPD" else 0.0), "int.z": 1.0,
+             "plant.floater.B": 0.0} for s in range(4) for law in ("PD", "RPD")]
+    summarize(report_store(tmp_path / "c", rows))
+    assert len(seeds) == 3 and None not in seeds  # the fault analysis, and each paired metric's interval
