@@ -41,3 +41,4 @@ nav:
       - Performance: performance.md
   - Development:
       - Tests and reference files: development.md
+      - Mutation testing: mutation-testing.md
