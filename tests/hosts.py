@@ -47,9 +47,9 @@ def compile_host(folder: Path, fmi: int = 2, source: str | None = None, flags: t
     return exe
 
 
-# Parameters the fuzzer leaves at their start values: a latency of 1e9 samples makes exitInitializationMode
-# build a delay line of 1e9 entries (plant/latency.py), which does not return in bounded time.
-FUZZ_UNSET = ("latency.measurement", "latency.command")
+# Parameters the fuzzer leaves at their start values (none: the plant bounds its latencies, which once let
+# exitInitializationMode build a delay line of 1e9 entries)
+FUZZ_UNSET: tuple[str, ...] = ()
 
 
 def variable_spec(fmu: Path, path: Path) -> Path:
