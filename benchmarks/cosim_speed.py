@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -31,6 +32,7 @@ import tempfile
 import time
 import timeit
 from ctypes import byref
+from functools import partial
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -63,7 +65,8 @@ CLASSES = {name: type(model.__name__, (Fmi2Adapter, model, Fmi2Slave), {})
 
 def direct_loop(system, timings: dict, time_models: bool = False):
     """The four models, in this process, exchanged as the Jacobi master does: no FMI at all.
-    ``time_models`` adds each model's step time to ``timings`` (and the timers' cost to the loop)."""
+    ``time_models`` adds each model's step time to ``timings`` (CPU time: the machine's other processes take none
+    of it; and the timers' cost to the loop)."""
     slaves = {}
     for comp in system.components:
         slave = CLASSES[comp.name](instance_name=f"direct_{comp.name}")
@@ -79,7 +82,7 @@ def direct_loop(system, timings: dict, time_models: bool = False):
     h, steps = system.step_size, int(round((system.stop_time - system.start_time) / system.step_size))
     for n in slaves:
         timings[f"step.{n}"] = 0.0
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     outputs = {n: s.get(outputs_of[n]) for n, s in slaves.items()}
     for k in range(steps):
         for n, s in slaves.items():
@@ -89,20 +92,23 @@ def direct_loop(system, timings: dict, time_models: bool = False):
         t = system.start_time + k * h
         if time_models:
             for n, s in slaves.items():
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 s.step(t, h)
-                timings[f"step.{n}"] += time.perf_counter() - t0
+                timings[f"step.{n}"] += time.process_time() - t0
         else:
             for s in slaves.values():
                 s.step(t, h)
         outputs = {n: s.get(outputs_of[n]) for n, s in slaves.items()}
     timings["loop"] = time.perf_counter() - start
+    timings["cpu"] = time.process_time() - cpu
     return outputs["plant"][outputs_of["plant"].index("eta.z")]
 
 
 def model_costs(repeat: int) -> dict:
-    """Microseconds, best of ``repeat``: one plant RHS evaluation, one 50 ms plant step (10 ms RK4),
-    one controller sample (RPD), on a moving state, outside any FMU."""
+    """Microseconds of CPU time (this process's: the other processes on the machine take none of it), best of
+    ``repeat``: one plant RHS evaluation (interpreted in both modes), the plant's RK4 advance over 50 ms (5
+    sub-steps) and with no sub-step (what calling it costs), one 50 ms plant step, one controller sample
+    (RPD), on a moving state, outside any FMU."""
     vehicle = load_vehicle("leonard")
     auv = Auv(vehicle, eta0=(0.0, 0.0, 0.5, 0.05, 0.03, 0.2), nu0=(0.1, 0.02, 0.03, 0.01, 0.02, 0.03))
     force = [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
@@ -110,11 +116,14 @@ def model_costs(repeat: int) -> dict:
     eta, nu = auv.x[:6], auv.x[6:]
     reference = ([0.0, 0.0, 0.6, 0.0, 0.0, 0.3], [0.0, 0.0, 0.01, 0.0, 0.0, 0.01], [0.0] * 6)
     cases = {
-        "plant RHS evaluation": (lambda: auv.derivatives(auv.x, force), 20000),
+        "plant RHS evaluation (interpreted)": (lambda: auv.derivatives(auv.x, force), 20000),
+        "plant RK4 advance, 5 sub-steps": (lambda: auv.advance(auv.x, force, 5, 0.01), 5000),
+        "plant RK4 advance, no sub-step (the call)": (lambda: auv.advance(auv.x, force, 0, 0.01), 5000),
         "plant step of 50 ms": (lambda: auv.step(0.05, force), 1000),
         "controller sample": (lambda: controller.update(eta, nu, *reference), 5000),
     }
-    return {name: min(timeit.repeat(fn, number=n, repeat=repeat)) / n * 1e6 for name, (fn, n) in cases.items()}
+    return {name: min(timeit.repeat(fn, number=n, repeat=repeat, timer=time.process_time)) / n * 1e6
+            for name, (fn, n) in cases.items()}
 
 
 # -- where each microsecond of a step goes: timers in the master and inside each FMU's Python ----------
@@ -312,9 +321,12 @@ def fresh_runs(ssd: Path, repeat: int) -> dict[str, list[dict]]:
     runs: dict[str, list[dict]] = {"ours": [], "libcosim": []}
     for _ in range(repeat):
         for engine in runs:
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             done = subprocess.run([sys.executable, __file__, "--one", engine, str(ssd)], capture_output=True,
                                   text=True, check=True, env=dict(os.environ))
-            runs[engine].append(json.loads(done.stdout.splitlines()[-1]))
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            runs[engine].append({**json.loads(done.stdout.splitlines()[-1]),  # the process's CPU, start to exit
+                                 "cpu": after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime})
     return runs
 
 
@@ -329,6 +341,12 @@ def one_run(engine: str, ssd: str) -> None:
 
 
 NAMES = ("controller", "plant", "trajectory", "disturbance")
+
+
+def _mark(marks: list, now: float, end: float) -> None:
+    """The master's progress callback, after each step: the CPU time then."""
+    marks.append(time.process_time())
+
 KINDS = ("doStep", "getReal", "setReal")  # the master's names, for either FMI version
 
 
@@ -341,8 +359,9 @@ def measure(ssd: Path, fmi: int, repeat: int, mode: str) -> dict:
     ours, direct, ours_split, direct_split, theirs = [], [], [], [], []
     for _ in range(repeat):
         for timed, runs in ((False, ours), (True, ours_split)):
-            t = {}
-            result = run_system(system, timings=t, time_calls=timed)
+            t, marks = {}, []
+            result = run_system(system, timings=t, time_calls=timed, progress=partial(_mark, marks))
+            t["cpu"] = (marks[-1] - marks[0]) * steps / (steps - 1)  # the loop's CPU time, from step 1 to the last
             runs.append(t)
         for timed, runs in ((False, direct), (True, direct_split)):
             d = {}
@@ -350,8 +369,9 @@ def measure(ssd: Path, fmi: int, repeat: int, mode: str) -> dict:
             runs.append(d)
             assert z == result.data["plant.eta.z"][-1], "the direct loop must compute what the FMUs compute"
     for _ in range(max(3, repeat // 2) if fmi == 2 else 0):
-        t = {}
+        t, cpu = {}, time.process_time()
         run_with_libcosim(ssd, system.stop_time, timings=t)
+        t["cpu"] = time.process_time() - cpu  # loading included
         theirs.append(t)
     us = 1e6 / steps
 
@@ -362,7 +382,8 @@ def measure(ssd: Path, fmi: int, repeat: int, mode: str) -> dict:
     out = {
         "steps": steps, "z": float(result.data["plant.eta.z"][-1]),
         "ours": [t["loop"] for t in ours], "direct": [d["loop"] for d in direct],
-        "libcosim": [t["loop"] for t in theirs],
+        "libcosim": [t["loop"] for t in theirs], "ours cpu": [t["cpu"] for t in ours],
+        "direct cpu": [d["cpu"] for d in direct], "libcosim cpu": [t["cpu"] for t in theirs],
         "load": [t["load"] for t in ours], "libcosim load": [t["load"] for t in theirs],
         "model": model, "models": sum(model.values()),
         "calls": {n: median([fmi_calls(t, n) for t in ours_split]) * us for n in NAMES},
@@ -373,7 +394,7 @@ def measure(ssd: Path, fmi: int, repeat: int, mode: str) -> dict:
         "fresh": fresh_runs(ssd, max(3, repeat // 2)) if fmi == 2 else {},
         "alone": model_costs(repeat),
     }
-    out["step"] = median(out["ours"]) * us
+    out["step"] = min(out["ours cpu"]) * us  # CPU time of the untimed loop, best of the repeats
     out["fmi and master"] = out["step"] - out["models"]  # everything a step costs but the models' own work
     return out
 
@@ -431,16 +452,32 @@ def main() -> None:
         row("fresh load of the four FMUs, ours (median)",
             [median([t["load"] for t in x["fresh"]["ours"]]) for x in (c, i)])
     row("load and instantiate the four FMUs, in a warm process", [median(x["load"]) for x in (c, i)])
-    print("  per communication step, microseconds:")
-    row("the whole step through FMI, untimed", [x["step"] for x in (c, i)], "{:.1f}")
-    row("the models' own work (direct loop, each model timed)", [x["models"] for x in (c, i)], "{:.1f}")
+    print("  CPU seconds (this process's or the run's own: the machine's other load takes none of it), best of each:")
+    row("our master through FMI, the loop", [min(x["ours cpu"]) for x in (c, i)])
+    row("direct loop, no FMI", [min(x["direct cpu"]) for x in (c, i)])
+    row("FMI / direct", [min(x["ours cpu"]) / min(x["direct cpu"]) for x in (c, i)], "{:.2f}", False)
+    if c["libcosim"]:
+        row("libcosim, loading included (warm process)", [min(x["libcosim cpu"]) for x in (c, i)])
+    if c["fresh"]:
+        row("fresh process, ours: start to exit", [min(t["cpu"] for t in x["fresh"]["ours"]) for x in (c, i)])
+        row("fresh process, libcosim: start to exit", [min(t["cpu"] for t in x["fresh"]["libcosim"]) for x in (c, i)])
+        row("ours / libcosim, fresh processes (CPU, best of each)",
+            [min(t["cpu"] for t in x["fresh"]["ours"]) / min(t["cpu"] for t in x["fresh"]["libcosim"])
+             for x in (c, i)], "{:.2f}", False)
+    print("  per communication step, microseconds of CPU time:")
+    row("the whole step through FMI, untimed (best of the repeats)", [x["step"] for x in (c, i)], "{:.1f}")
+    row("the models' own work (direct loop, each model timed, median)", [x["models"] for x in (c, i)], "{:.1f}")
     for n in NAMES:
         row(f"  {n}", [x["model"][n] for x in (c, i)], "{:.1f}")
     row("FMI path and master: the step less the models", [x["fmi and master"] for x in (c, i)], "{:.1f}")
-    row("  FMI calls less the models' work (timed run)", [x["fmi total"] - x["models"] for x in (c, i)], "{:.1f}")
-    row("  master bookkeeping: exchange, logging (timed run)", [x["bookkeeping"] for x in (c, i)], "{:.1f}")
+    row("  FMI calls less the models' work (timed run, wall time)", [x["fmi total"] - x["models"] for x in (c, i)],
+        "{:.1f}")
+    row("  master bookkeeping: exchange, logging (timed run, wall time)", [x["bookkeeping"] for x in (c, i)], "{:.1f}")
     row("models' share of the step", [x["models"] / x["step"] for x in (c, i)], "{:.2f}", False)
-    print("  the models alone, no FMU, microseconds (best of the repeats):")
+    print(f"  the models' work per step, interpreted / compiled: {i['models'] / c['models']:.1f}x lower compiled; "
+          f"the FMI path and master, compiled against interpreted: {c['fmi and master']:.1f} against "
+          f"{i['fmi and master']:.1f} us")
+    print("  the models alone, no FMU, microseconds of CPU time (best of the repeats):")
     for name in c["alone"]:
         row(f"  {name}", [x["alone"][name] for x in (c, i)], "{:.1f}")
     for mode, x in m.items():

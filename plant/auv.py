@@ -312,18 +312,31 @@ class Auv:
         self.measured = DelayLine(self.physics.measurement_latency)
         self.commanded = DelayLine(self.physics.command_latency, initial=[0.0] * 6)  # the plant starts at rest
 
+    def _model(self) -> tuple:
+        return (self.vehicle, self.B_total, [1.0 + x for x in self.physics.extra_damping], self.physics.payload,
+                self.rope_tension_wet)
+
     def _compile(self) -> None:
-        model = (self.vehicle, self.B_total, [1.0 + x for x in self.physics.extra_damping], self.physics.payload,
-                 self.rope_tension_wet)
+        """The advance: the compiled kernel where it loads (``kernel_notice`` says why not, or is empty), else
+        the interpreted one; the interpreter's text is compiled only when it runs (it costs a fresh FMU more
+        than loading the kernel)."""
+        library, self.kernel_notice = load(Path(__file__).parent, "plant")
         current = self.physics.current.active
-        self.derivatives, self.advance = compile_model(*model, current=current)
-        library, self.kernel_notice = load(Path(__file__).parent, "plant")  # why the kernel is not used, or ""
         if library is not None:
-            self.advance = native_advance(library, *model, current=current)
+            self.advance = native_advance(library, *self._model(), current=current)
+        else:
+            self._derivatives, self.advance = compile_model(*self._model(), current=current)
+
+    @property
+    def derivatives(self):
+        """x_dot = derivatives(x, force), interpreted (compile_model)."""
+        if "_derivatives" not in self.__dict__:
+            self._derivatives, _ = compile_model(*self._model(), current=self.physics.current.active)
+        return self._derivatives
 
     # pickling (FMU state): the compiled model is rebuilt from the parameters, not stored
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("derivatives", "advance")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_derivatives", "advance")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
