@@ -334,7 +334,9 @@ def one_run(engine: str, ssd: str) -> None:
     """Print, as JSON, the timings of one run of ``ssd`` by ``engine`` (``ours`` or ``libcosim``)."""
     timings: dict = {}
     if engine == "ours":
-        run_system(read_ssd(ssd), timings=timings)
+        marks, cpu = [], time.process_time()
+        run_system(read_ssd(ssd), timings=timings, progress=partial(_mark, marks))
+        timings["load cpu"] = marks[0] - cpu  # loading and instantiating, and the first step
     else:
         run_with_libcosim(ssd, read_ssd(ssd).stop_time, timings=timings)
     print(json.dumps(timings))
@@ -451,6 +453,8 @@ def main() -> None:
             [median(x["total"]["ours"]) / median(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
         row("fresh load of the four FMUs, ours (median)",
             [median([t["load"] for t in x["fresh"]["ours"]]) for x in (c, i)])
+        row("fresh load of the four FMUs and the first step, ours, CPU (best)",
+            [min(t["load cpu"] for t in x["fresh"]["ours"]) for x in (c, i)])
     row("load and instantiate the four FMUs, in a warm process", [median(x["load"]) for x in (c, i)])
     print("  CPU seconds (this process's or the run's own: the machine's other load takes none of it), best of each:")
     row("our master through FMI, the loop", [min(x["ours cpu"]) for x in (c, i)])

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -27,13 +28,14 @@ from plant.native import PURE_PYTHON
 MODES = {"compiled": "", "interpreted": "1"}  # the value of AUV_COSIM_PURE_PYTHON in the workers
 
 
-def one(tank, fmu_dir: Path, samples: int, workers: int, mode: str) -> tuple[float, dict]:
-    """Run the distribution with the models ``mode`` runs (MODES); print its account, return (wall, tank.json)."""
+def one(tank, fmu_dir: Path, samples: int, workers: int, mode: str) -> tuple[float, float, dict]:
+    """Run the distribution with the models ``mode`` runs (MODES); print its account, return (wall, CPU seconds,
+    tank.json)."""
     os.environ[PURE_PYTHON] = MODES[mode]  # the Dask workers are started below, and inherit it
     with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
+        start, before = time.perf_counter(), _cpu()
         run_tank(tank, Path(tmp), fmu_dir=fmu_dir, workers=workers, progress=False)
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, _cpu() - before
         rows = []
         for name in tank.scenarios:
             with Store(Path(tmp) / name) as store:
@@ -43,7 +45,8 @@ def one(tank, fmu_dir: Path, samples: int, workers: int, mode: str) -> tuple[flo
     ok = [r for r in rows if r["status"] == "ok"]
     median = sorted(ok, key=lambda r: r["wall_s"])[len(ok) // 2]
     print(f"tank distribution, {mode} models: {samples} draws, {runs} runs ({len(ok)} ok) on {workers} workers in "
-          f"{wall:.1f} s ({runs / wall:.2f} runs/s); claims judged: {len(report['claims'])}")
+          f"{wall:.1f} s ({runs / wall:.2f} runs/s), {cpu:.1f} CPU seconds with its workers; claims judged: "
+          f"{len(report['claims'])}")
     parts = {"load or reset": "load_s", "stepping": "loop_s"}
     for label, key in parts.items():
         values = sorted(float(r[key]) for r in ok)
@@ -51,7 +54,13 @@ def one(tank, fmu_dir: Path, samples: int, workers: int, mode: str) -> tuple[flo
     rest = sorted(float(r["wall_s"]) - float(r["load_s"]) - float(r["loop_s"]) for r in ok)
     print(f"  analysis and metrics per run: median {rest[len(rest) // 2] * 1e3:.1f} ms")
     print(f"  a median run: {median['wall_s']:.3f} s in its worker")
-    return wall, report
+    return wall, cpu, report
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that have ended (the cluster's workers, once closed)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def main() -> None:
@@ -65,9 +74,10 @@ def main() -> None:
     results = {mode: one(tank, fmu_dir, args.samples, args.workers, mode) for mode in MODES
                if args.only in (None, mode)}
     if len(results) == 2:
-        (fast, fast_report), (slow, slow_report) = results["compiled"], results["interpreted"]
-        print(f"interpreted / compiled wall time: {slow / fast:.2f} ({slow:.1f} s / {fast:.1f} s); the same "
-              f"tank.json from both: {fast_report == slow_report}")
+        (fast, fast_cpu, fast_report), (slow, slow_cpu, slow_report) = results["compiled"], results["interpreted"]
+        print(f"interpreted / compiled: wall time {slow / fast:.2f} ({slow:.1f} s / {fast:.1f} s), CPU time "
+              f"{slow_cpu / fast_cpu:.2f} ({slow_cpu:.1f} s / {fast_cpu:.1f} s); the same tank.json from both: "
+              f"{fast_report == slow_report}")
 
 
 if __name__ == "__main__":
