@@ -39,6 +39,7 @@ nav:
   - Command line: command-line.md
   - Performance:
       - Performance: performance.md
+      - The compiled models: performance-compiled.md
   - Development:
       - Tests and reference files: development.md
       - Mutation testing: mutation-testing.md
