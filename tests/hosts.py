@@ -262,7 +262,7 @@ def ecos_rows(sandbox, ssp: Path, steps: int, prefix: tuple = (), watched: set |
             watched.update(session(process.pid))
         time.sleep(0.05)
     out, err = ecos.communicate(timeout=300)
-    assert ecos.returncode == 0, err[-3000:]
+    assert ecos.returncode == 0, f"exit {ecos.returncode}\n{err[-3000:]}"
     return np.array(json.loads(out.strip().splitlines()[-1]))
 
 
