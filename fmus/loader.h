@@ -81,4 +81,13 @@ void table_free(Table *table);
 enum { STEP_UNAVAILABLE = -1, STEP_DONE = 0, STEP_LOGGED = 1, STEP_REFUSED = 2, STEP_RAISED = 3 };
 int table_step(const Table *table, double t, double h, char *why, size_t size);
 
+/* `f`, the runtime's function `name`, looked up once; atomically, as host threads may race to the first call */
+#define RESOLVE(name)                                                                \
+    static name##TYPE *resolved_##name = NULL;                                       \
+    name##TYPE *f = __atomic_load_n(&resolved_##name, __ATOMIC_ACQUIRE);             \
+    if (!f) {                                                                        \
+        f = (name##TYPE *)dlsym(real, #name);                                        \
+        __atomic_store_n(&resolved_##name, f, __ATOMIC_RELEASE);                     \
+    }
+
 #endif

@@ -72,14 +72,6 @@ static fmi3Status outcome(Instance *in, fmi3Status status) {
     return status;
 }
 
-/* `f`, the runtime's function `name`, looked up once; atomically, as host threads may race to the first call */
-#define RESOLVE(name)                                                                \
-    static name##TYPE *resolved_##name = NULL;                                       \
-    name##TYPE *f = __atomic_load_n(&resolved_##name, __ATOMIC_ACQUIRE);             \
-    if (!f) {                                                                        \
-        f = (name##TYPE *)dlsym(real, #name);                                        \
-        __atomic_store_n(&resolved_##name, f, __ATOMIC_RELEASE);                     \
-    }
 /* forward a call on an instance: `args` name the instance's inner component as `in->inner` */
 #define FORWARDING(name, args)                                                       \
     {                                                                                \
