@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import zipfile
 from html.parser import HTMLParser
+from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
@@ -54,17 +55,21 @@ class _Page(HTMLParser):
             self._cell.append(data)
 
 
+def dom(page: Path, profile: Path) -> _Page:
+    """``page`` (a local HTML file) as Chromium's DOM after loading it, with a fresh ``profile`` folder."""
+    res = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--dump-dom", page.as_uri()],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "<html" in res.stdout, res.stderr[-2000:]
+    parsed = _Page()
+    parsed.feed(res.stdout)
+    return parsed
+
+
 def rendered(fmu, tmp_path) -> _Page:
     """The FMU's documentation page as Chromium's DOM after loading it from the extracted FMU."""
     with zipfile.ZipFile(fmu) as z:
         z.extract("documentation/index.html", tmp_path)
-    res = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
-                          (tmp_path / "documentation" / "index.html").as_uri()],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and "<html" in res.stdout, res.stderr[-2000:]
-    page = _Page()
-    page.feed(res.stdout)
-    return page
+    return dom(tmp_path / "documentation" / "index.html", tmp_path / "profile")
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium here (Debian: apt-get install chromium)")

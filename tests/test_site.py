@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from cosim.docs import DOCS, blocks, generators
-from tests.test_documentation import CHROMIUM, FLAGS, _Page
+from tests.test_documentation import CHROMIUM
+from tests.test_documentation import dom as rendered
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -45,15 +46,6 @@ def test_the_site_builds_strict_with_every_page_and_each_fmus_own_page(site):
         assert (site / page).is_file(), page
     for name in ("StaController", "AuvPlant", "Trajectory", "Disturbance"):
         assert "<h2>Variables</h2>" in (site / "fmus" / f"{name}.html").read_text()
-
-
-def rendered(page: Path, profile: Path) -> _Page:
-    res = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--dump-dom", page.as_uri()],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and "<html" in res.stdout, res.stderr[-2000:]
-    dom = _Page()
-    dom.feed(res.stdout)
-    return dom
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium here (Debian: apt-get install chromium)")
