@@ -7,10 +7,9 @@ calls when it interprets: their text is the one source of both.
 from __future__ import annotations
 
 import inspect
-from types import ModuleType
 
 from plant import kinematics
-from plant.ccode import PRELUDE, Signature, Untranslatable, hexfloat, translate
+from plant.ccode import PRELUDE, Signature, module_constants, translate
 
 from . import laws, nominal, observer
 
@@ -38,22 +37,10 @@ SIGNATURES = {
 }
 
 
-def _constants(modules: list[ModuleType]) -> dict[str, str]:
-    """The modules' upper-case numbers (array offsets, codes, THETA_MAX) as C literals."""
-    names: dict[str, str] = {}
-    for module in modules:
-        for name, value in vars(module).items():
-            if name.isupper() and type(value) in (int, float):
-                literal = f"{value}L" if type(value) is int else hexfloat(value)
-                if names.setdefault(name, literal) != literal:
-                    raise Untranslatable(f"{name} means two numbers in the kernel's modules")
-    return names
-
-
 def controller_source() -> str:
     """C of the controller's kernel: ``sample`` and what it calls."""
     modules = list(dict.fromkeys(m for m, _ in SIGNATURES.values()))
     source = "\n\n".join(inspect.getsource(getattr(m, name)) for name, (m, _) in SIGNATURES.items())
-    body = translate(source, {name: sig for name, (_, sig) in SIGNATURES.items()}, _constants(modules),
+    body = translate(source, {name: sig for name, (_, sig) in SIGNATURES.items()}, module_constants(modules),
                      exported=("sample",))
     return PRELUDE + "\n" + body

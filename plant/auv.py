@@ -11,6 +11,7 @@ from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import thrusters as _thrusters
 from .current import Current, CurrentState
 from .inertia import inverse, mass_matrix_rows
 from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
@@ -19,7 +20,7 @@ from .native import ADDRESS, address, function, load
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 from .sensors import Measurement, Sensors
 from .tether import Tether
-from .thrusters import Thrusters, ThrusterState
+from .thrusters import MAX_THRUSTERS, Thrusters, ThrusterState
 
 DOF_FORCES = ("X", "Y", "Z", "K", "M", "N")
 ETA = ("x", "y", "z", "phi", "theta", "psi")
@@ -167,13 +168,13 @@ def derivatives(state, force):
 
 # classical RK4: {k} is k1 + 2 k2 + 2 k3 + k4 summed left to right, {s} the state at the start of a step
 _ADVANCE_FUNCTION = """\
-def advance(state, force, n, h):
+def advance(state, force, n, h{thruster_args}):
     {x} = state
     {inputs} = force
     half = 0.5 * h
     sixth = h / 6.0
-    for _ in range(n):
-        {s} = {x}
+{before}    for step in range(n):
+{forces}        {s} = {x}
 {rhs}
         {k} = {dx}
         {x} = {s_half_dx}
@@ -185,8 +186,34 @@ def advance(state, force, n, h):
         {x} = {s_h_dx}
 {rhs}
         {x} = {s_final}
-    return [{x}]
+{after}    return [{x}]
 """
+
+# With thrusters (plant/thrusters.py), ``tau`` is allocated and driven once, and each sub-step's force is
+# the thrusters' mean over it plus ``force``'s w; ``applied`` gets the thrust's mean over the step.
+_THRUSTERS = {
+    "thruster_args": ", tau, tp, ts, t, applied",
+    "before": f"""\
+    command = [0.0] * {MAX_THRUSTERS}
+    body = [0.0] * 6
+    thrusters_command(tp, ts, tau, command)
+    for j in range(6):
+        applied[j] = 0.0
+""",
+    "forces": """\
+        thrusters_substep(tp, ts, command, t + step * h, body)
+        f0 = body[0] + w0; f1 = body[1] + w1; f2 = body[2] + w2; f3 = body[3] + w3; f4 = body[4] + w4
+        f5 = body[5] + w5
+        for j in range(6):
+            applied[j] = applied[j] + body[j]
+""",
+    "after": """\
+    thrusters_output(tp, ts)
+    for j in range(6):
+        applied[j] = applied[j] / n
+""",
+}
+THRUSTER_FUNCTIONS = ("thrusters_command", "thrusters_substep", "thrusters_output")
 
 
 # the constants the model's text names, in the order the native kernel reads them after M and M^-1
@@ -208,10 +235,11 @@ def model_constants(vehicle: Vehicle, B: float, scale, payload: Payload, tension
     return {name: float(numbers[name]) for name in CONSTANTS}
 
 
-def model_source(products: dict[str, str], payload: bool, current: bool) -> str:
+def model_source(products: dict[str, str], payload: bool, current: bool, thrusters: bool = False) -> str:
     """The text of ``derivatives`` and ``advance`` from _RHS: the one source of the plant's equations,
     run by the interpreter (compile_model) and translated to C (plant/ccode.py). ``products`` gives the
-    expressions of M nu ({a0}..{b2}) and M^-1 F ({M_inv0}..{M_inv5})."""
+    expressions of M nu ({a0}..{b2}) and M^-1 F ({M_inv0}..{M_inv5}); with ``thrusters``, the advance
+    drives the thrusters' functions (THRUSTER_FUNCTIONS) through each sub-step."""
     rhs = _RHS.format(payload=_PAYLOAD if payload else "", cx=" + vcx" if current else "",
                       cy=" + vcy" if current else "", **products)
 
@@ -221,60 +249,84 @@ def model_source(products: dict[str, str], payload: bool, current: bool) -> str:
     def indent(spaces):
         return "\n".join(" " * spaces + line for line in rhs.splitlines())
 
-    inputs = "f0, f1, f2, f3, f4, f5" + (", vcx, vcy" if current else "")
-    fields = {"inputs": inputs, "x": names("{x}"), "s": names("{s}"), "k": names("{k}"), "dx": names("{dx}"),
+    flow = ", vcx, vcy" if current else ""
+    forces = "f0, f1, f2, f3, f4, f5" + flow
+    hooks = _THRUSTERS if thrusters else dict.fromkeys(_THRUSTERS, "")
+    fields = {"inputs": "w0, w1, w2, w3, w4, w5" + flow if thrusters else forces, **hooks,
+              "x": names("{x}"), "s": names("{s}"), "k": names("{k}"), "dx": names("{dx}"),
               "s_half_dx": names("{s} + half * {dx}"), "s_h_dx": names("{s} + h * {dx}"),
               "k_2dx": names("{k} + 2.0 * {dx}"), "s_final": names("{s} + sixth * ({k} + {dx})")}
-    return (_DERIVATIVES_FUNCTION.format(rhs=indent(4), **fields)
+    return (_DERIVATIVES_FUNCTION.format(rhs=indent(4), **{**fields, "inputs": forces})
             + _ADVANCE_FUNCTION.format(rhs=indent(8), **fields))
 
 
-def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float, current: bool = False):
+def compile_model(vehicle: Vehicle, B: float, scale, payload: Payload, tension: float, current: bool = False,
+                  thrusters: bool = False):
     """(derivatives, advance) for one vehicle and scenario, compiled from _RHS with its constants bound.
 
     ``derivatives(x, force)`` is x_dot as a list. With ``current``, the velocities of x are relative to
     the water (plant/current.py) and ``force`` carries the current's earth-frame (v_cx, v_cy) after
     the six forces, added to the position's rate. ``advance(x, force, n, h)`` takes n RK4 steps of
     length h with the force held and returns the new state; its four evaluations per step are _RHS
-    inlined over local scalars, which removes the calls and lists that cost as much as the physics.
+    inlined over local scalars, which removes the calls and lists that cost as much as the physics. With
+    ``thrusters``, ``advance(x, w, n, h, tau, tp, ts, t, applied)`` drives the thrusters of the arrays
+    ``tp``, ``ts`` (ThrusterState's) with ``tau`` from time t, ``force`` being w (and the current).
     """
     M = mass_matrix_rows(vehicle)
     products = dict(zip(("a0", "a1", "a2", "b0", "b1", "b2"), sparse_products(M, NU)))
     F = [f"F{i}" for i in range(6)]
     products.update((f"M_inv{i}", e) for i, e in enumerate(sparse_products(inverse(M), F)))
     constants: dict = model_constants(vehicle, B, scale, payload, tension)
-    constants.update(cos=math.cos, sin=math.sin, THETA_MAX=THETA_MAX, SingularAttitudeError=SingularAttitudeError)
-    source = model_source(products, bool(tension), current)
+    constants.update(cos=math.cos, sin=math.sin, THETA_MAX=THETA_MAX, SingularAttitudeError=SingularAttitudeError,
+                     **{name: getattr(_thrusters, name) for name in THRUSTER_FUNCTIONS})
+    source = model_source(products, bool(tension), current, thrusters)
     exec(compile(source, "<plant model>", "exec"), constants)
     return constants["derivatives"], constants["advance"]
 
 
-def plant_variant(payload: bool, current: bool) -> str:
-    """The C name of the kernel's advance for the model text with (payload, current)."""
-    return f"auv_advance_p{int(payload)}c{int(current)}"
+def plant_variant(payload: bool, current: bool, thrusters: bool = False) -> str:
+    """The C name of the kernel's advance for the model text with (payload, current, thrusters)."""
+    return f"auv_advance_p{int(payload)}c{int(current)}t{int(thrusters)}"
 
 
 def native_advance(library: ctypes.CDLL, vehicle: Vehicle, B: float, scale, payload: Payload, tension: float,
-                   current: bool = False):
+                   current: bool = False, thrusters: bool = False):
     """compile_model's ``advance`` as the compiled kernel (plant/ccode.py translates the same text), with
     the same arguments, result and errors, bit for bit."""
     M = mass_matrix_rows(vehicle)
     numbers = [float(c) for row in (*M, *inverse(M)) for c in row]
     numbers += model_constants(vehicle, B, scale, payload, tension).values()
     k = array("d", numbers)
-    kernel = function(library, plant_variant(bool(tension), current), ADDRESS, ADDRESS, ADDRESS, ctypes.c_long,
-                      ctypes.c_double, ADDRESS, ctypes.POINTER(ctypes.c_double))
+    thruster_types = (ADDRESS, ADDRESS, ADDRESS, ctypes.c_double, ADDRESS) if thrusters else ()
+    kernel = function(library, plant_variant(bool(tension), current, thrusters), ADDRESS, ADDRESS, ADDRESS,
+                      ctypes.c_long, ctypes.c_double, *thruster_types, ADDRESS, ctypes.POINTER(ctypes.c_double))
     sizes = len(STATE), 8 if current else 6
     out, error = array("d", [0.0] * len(STATE)), ctypes.c_double()
     constants, results = address(k), address(out)
 
-    def advance(state, force, n, h):
+    def arrays(state, force):
         x, f = array("d", state), array("d", force)
         if (len(x), len(f)) != sizes:  # the kernel reads exactly these many
             raise ValueError(f"state and force of {len(x)} and {len(f)} numbers: the model takes {sizes}")
-        if kernel(constants, address(x), address(f), n, h, results, ctypes.byref(error)):
-            raise SingularAttitudeError(error.value)
-        return out.tolist()
+        return x, f
+
+    if thrusters:
+        def advance(state, force, n, h, tau, tp, ts, t, applied):
+            x, f = arrays(state, force)
+            u = array("d", tau)
+            if len(u) != 6 or len(ts) != _thrusters.STATE_SIZE or len(applied) != 6:
+                raise ValueError(f"tau, thruster state and applied force of {len(u)}, {len(ts)} and {len(applied)} "
+                                 f"numbers: the model takes 6, {_thrusters.STATE_SIZE} and 6")
+            if kernel(constants, address(x), address(f), n, h, address(u), address(tp), address(ts), t,
+                      address(applied), results, ctypes.byref(error)):
+                raise SingularAttitudeError(error.value)
+            return out.tolist()
+    else:
+        def advance(state, force, n, h):
+            x, f = arrays(state, force)
+            if kernel(constants, address(x), address(f), n, h, results, ctypes.byref(error)):
+                raise SingularAttitudeError(error.value)
+            return out.tolist()
 
     advance.constants = k  # kept alive with the function that reads it
 
@@ -306,9 +358,10 @@ class Auv:
         self.B_total = vehicle.B + self.physics.floater_B + self.physics.trim_B
         self.limits = self.physics.tau_max
         self.rope_tension_wet = self.physics.payload.wet_weight(vehicle.g)
+        self.thruster_state = ThrusterState(self.physics.thrusters) if self.physics.thrusters else None
+        self._applied = array("d", [0.0] * 6)  # the thrusters' mean force over a step
         self._compile()
         self.measurement = Measurement(self.sensors)
-        self.thruster_state = ThrusterState(self.physics.thrusters) if self.physics.thrusters else None
         self.current = CurrentState(self.physics.current) if self.physics.current.active else None
         self.tether = self.physics.tether if self.physics.tether.acts else None  # decided once, not every step
         self.tau_applied = [0.0] * 6
@@ -324,11 +377,11 @@ class Auv:
         the interpreted one; the interpreter's text is compiled only when it runs (it costs a fresh FMU more
         than loading the kernel)."""
         library, self.kernel_notice = load(Path(__file__).parent, "plant")
-        current = self.physics.current.active
+        variant = {"current": self.physics.current.active, "thrusters": self.thruster_state is not None}
         if library is not None:
-            self.advance = native_advance(library, *self._model(), current=current)
+            self.advance = native_advance(library, *self._model(), **variant)
         else:
-            self._derivatives, self.advance = compile_model(*self._model(), current=current)
+            self._derivatives, self.advance = compile_model(*self._model(), **variant)
 
     @property
     def derivatives(self):
@@ -380,10 +433,11 @@ class Auv:
             self.tau_applied = commanded
             x = self.advance(x, [c + d for c, d in zip(commanded, w)] + flow, n, h)
         else:  # each sub-step gets the thrusters' mean force over it
-            forces = self.thruster_state.substeps(commanded, n, h, t)
-            for f in forces:
-                x = self.advance(x, [c + d for c, d in zip(f, w)] + flow, 1, h)
-            self.tau_applied = [sum(col) / n for col in zip(*forces)]
+            thrusters = self.thruster_state
+            thrusters.prepare(h)
+            x = self.advance(x, w + flow, n, h, commanded, thrusters.params, thrusters.state, t, self._applied)
+            self.tau_applied = self._applied.tolist()
+            thrusters.settle()
         if self.current is not None:
             x = _relative(x, flow, 1.0)
             self.current.advance(dt)

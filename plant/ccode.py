@@ -3,11 +3,12 @@ statement by statement, so the native code does what the interpreter does in the
 
 Build-time only (``fmus/build.py``); no FMU imports it. The subset: functions over doubles, longs and
 fixed-length double arrays; assignments (tuple assignments evaluate every right side first, as Python
-does); ``+=``-style updates; ``if``/``elif``/``else``; ``for i in range(...)``; ``a if c else b``;
+does); ``+=``-style updates; ``if``/``elif``/``else``; ``for i in range(...)``; ``while``; ``a if c else b``;
 ``and``/``or``/``not``; single comparisons; ``raise E(value)`` (returned as an error code with the
 value); calls of other kernel functions and of ``abs``, ``min``, ``max`` (two arguments, with Python's
-choice of the first on ties and NaN) and ``math.sqrt/cos/sin/tan/exp/fmod/isfinite`` (the libm the
-interpreter calls). Anything else is refused with its line, never guessed.
+choice of the first on ties and NaN) and ``math.sqrt/cos/sin/tan/exp/fmod/copysign/isfinite`` (the libm the
+interpreter calls); ``//`` of integers (floored, as Python's). Anything else is refused with its line, never
+guessed.
 
 Bit-identity by construction: every operation keeps its operands in the tree's order, fully
 parenthesised; literals are written as hexadecimal floats (exact); ``/`` converts to double first
@@ -18,10 +19,12 @@ parenthesised; literals are written as hexadecimal floats (exact); ``/`` convert
 from __future__ import annotations
 
 import ast
+import inspect
 import math
 from dataclasses import dataclass, field
 
-from .auv import CONSTANTS, NU, model_source, plant_variant
+from . import thrusters
+from .auv import CONSTANTS, NU, THRUSTER_FUNCTIONS, model_source, plant_variant
 from .kinematics import THETA_MAX
 
 # C99 with the interpreter's rules: a%b takes the divisor's sign (CPython's float_rem), min/max keep the
@@ -38,11 +41,15 @@ static inline double py_mod(double a, double b) {
 }
 static inline double py_min(double a, double b) { return b < a ? b : a; }
 static inline double py_max(double a, double b) { return b > a ? b : a; }
+static inline long py_floordiv(long a, long b) {
+    long q = a / b;
+    return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
 """
 
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}
 _COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
-_MATH = {"sqrt", "cos", "sin", "tan", "exp", "fmod"}
+_MATH = {"sqrt", "cos", "sin", "tan", "exp", "fmod", "copysign"}
 _CONSTANTS = {"pi": math.pi, "inf": math.inf}
 
 
@@ -87,6 +94,16 @@ class _Function:
             return "double*"
         return "long" if name in self.sig.longs else "double"
 
+    def integer(self, node) -> bool:
+        """Whether an expression is a C long: integer literals and longs under + - * //."""
+        if isinstance(node, ast.Constant):
+            return type(node.value) is int
+        if isinstance(node, ast.Name):
+            return self.kind(node.id) == "long" or self.names.get(node.id, "").endswith("L")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.FloorDiv)):
+            return self.integer(node.left) and self.integer(node.right)
+        return False
+
     def expr(self, node) -> str:
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool):
@@ -109,6 +126,10 @@ class _Function:
                 return f"((double){a} / (double){b})"
             if isinstance(node.op, ast.Mod):
                 return f"py_mod({a}, {b})"
+            if isinstance(node.op, ast.FloorDiv):
+                if not (self.integer(node.left) and self.integer(node.right)):
+                    self.fail(node, "// of something other than integers")
+                return f"py_floordiv({a}, {b})"
             self.fail(node, "an operator outside + - * / %")
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.USub):
@@ -236,6 +257,12 @@ class _Function:
                 lines.append(f"{pad}for (long {var} = {start}; {var} < {stop}; {var}++) {{")
                 lines += self.body(s.body, depth + 1)
                 lines.append(f"{pad}}}")
+            elif isinstance(s, ast.While):
+                if s.orelse:
+                    self.fail(s, "a while loop with an else")
+                lines.append(f"{pad}while ({self.expr(s.test)}) {{")
+                lines += self.body(s.body, depth + 1)
+                lines.append(f"{pad}}}")
             elif isinstance(s, ast.Raise):
                 exc = s.exc
                 if not (isinstance(exc, ast.Call) and isinstance(exc.func, ast.Name) and exc.func.id in self.sig.errors
@@ -281,6 +308,18 @@ class _Function:
         return f"{self.prototype(prefix)} {{\n" + "\n".join(declarations + body) + end + "\n}\n"
 
 
+def module_constants(modules) -> dict[str, str]:
+    """The modules' upper-case numbers (array offsets, codes, limits) as C literals, for ``translate``'s names."""
+    names: dict[str, str] = {}
+    for module in modules:
+        for name, value in vars(module).items():
+            if name.isupper() and type(value) in (int, float):
+                literal = f"{value}L" if type(value) is int else hexfloat(value)
+                if names.setdefault(name, literal) != literal:
+                    raise Untranslatable(f"{name} means two numbers in the kernel's modules")
+    return names
+
+
 def translate(source: str, signatures: dict[str, Signature], names: dict[str, str] | None = None,
               exported: tuple[str, ...] = ()) -> str:
     """C for the functions of ``source`` named in ``signatures`` (each returns 0, or an error code with
@@ -322,19 +361,34 @@ static inline double sparse_row(const double *k, int i, double x0, double x1, do
 
 
 def plant_source() -> str:
-    """C for every variant of the plant's ``advance`` (plant.auv.model_source), translated from its text."""
+    """C for every variant of the plant's ``advance`` (plant.auv.model_source), translated from its text, and
+    the thrusters' functions it calls (plant.thrusters)."""
     products = {name: f"SPARSE_ROW({i}, {', '.join(NU)})"
                 for i, name in enumerate(("a0", "a1", "a2", "b0", "b1", "b2"))}
     products.update((f"M_inv{i}", f"SPARSE_ROW({6 + i}, {', '.join(f'F{j}' for j in range(6))})") for i in range(6))
     names = {name: f"k[{72 + i}]" for i, name in enumerate(CONSTANTS)}
-    names.update(THETA_MAX=hexfloat(THETA_MAX), SPARSE_ROW="SPARSE_ROW")
-    parts = [PRELUDE, _SPARSE_ROW, "#define SPARSE_ROW(i, ...) sparse_row(k, i, __VA_ARGS__)\n"]
+    names.update(THETA_MAX=hexfloat(THETA_MAX), SPARSE_ROW="SPARSE_ROW", **module_constants([thrusters]))
+    C, A = "const double*", "double*"
+    signatures = {
+        "thrusters_command": Signature({"tp": C, "ts": A, "tau": C, "command": A},
+                                       longs={"m", "top", "lo", "hi", "mid", "k"}),
+        "thrusters_substep": Signature({"tp": C, "ts": A, "command": C, "t": "double", "body": A},
+                                       arrays={"mean": thrusters.MAX_THRUSTERS, "lagged": thrusters.MAX_ORDER},
+                                       longs={"m", "n", "x"}),
+        "thrusters_output": Signature({"tp": C, "ts": A}, longs={"m", "n"}),
+    }
+    sources = [inspect.getsource(getattr(thrusters, name)) for name in THRUSTER_FUNCTIONS]
     for payload in (False, True):
         for current in (False, True):
-            name = plant_variant(payload, current)
-            source = model_source(products, payload, current).replace("def advance(", f"def {name}(")
-            signature = Signature({"k": "const double*", "state": "const double*", "force": "const double*",
-                                   "n": "long", "h": "double", "out": "double*"}, returns="out",
-                                  errors={"SingularAttitudeError": 1})
-            parts.append(translate(source, {name: signature}, names, exported=(name,)))
-    return "\n".join(parts)
+            for thrusted in (False, True):
+                name = plant_variant(payload, current, thrusted)
+                text = model_source(products, payload, current, thrusted)
+                sources.append(text.replace("def advance(", f"def {name}("))
+                params = {"k": C, "state": C, "force": C, "n": "long", "h": "double"}
+                if thrusted:
+                    params.update(tau=C, tp=C, ts=A, t="double", applied=A)
+                signatures[name] = Signature({**params, "out": A}, returns="out", errors={"SingularAttitudeError": 1},
+                                             arrays={"command": thrusters.MAX_THRUSTERS, "body": 6} if thrusted else {})
+    exported = tuple(name for name in signatures if name.startswith("auv_advance"))
+    body = translate("\n\n".join(sources), signatures, names, exported=exported)
+    return "\n".join([PRELUDE, _SPARSE_ROW, "#define SPARSE_ROW(i, ...) sparse_row(k, i, __VA_ARGS__)\n", body])

@@ -11,6 +11,10 @@ in series, for a thruster that has one, with a zero and a second-order pair (``l
 exactly (its state-space form's matrix exponential) and each RK4 sub-step gets the mean thrust over
 it. Standard library only.
 
+The state and the per-step arithmetic (allocation, driver, faults, lag, mean forces) are arrays of doubles
+and the functions over them below, written in the subset of Python that plant/ccode.py translates to C:
+the plant's advance (plant/auv.py) calls them once per sub-step, compiled or interpreted, the same text.
+
 Faults: thruster i delivers ``efficiency[i]`` times its thrust (1 healthy, 0.5 half, 0 dead) from
 ``t_fault[i]`` on (checked at each RK4 sub-step's start), or, stuck, the thrust ``stuck[i]`` whatever it
 is told (a jammed driver or a fouled propeller turning at one speed). The allocation does not know: it is what a
@@ -21,14 +25,39 @@ thrusts can produce some body forces), ``saturated`` the number of thrusters tol
 
 from __future__ import annotations
 
-import bisect
 import math
+from array import array
 from dataclasses import dataclass
 
 from .inertia import cholesky_failure, inverse
 
 MAX_THRUSTERS = 8  # the plant FMU's rows: enough for the BlueROV2 Heavy
+MAX_ORDER = 3  # the lag's order: a first-order lag in series with a second-order pair
 EPS = 1e-9  # s: a fault time is reached within it (communication times are sums of floats)
+
+# The parameter array (offsets): counts and limits; B^+ (row i of thruster i at BINV + 6 i); B (row r at
+# BODY + MAX_THRUSTERS r); the faults; the lag's discrete step over h (Ad row-major, bd), the mean output over
+# it (c_mean, d_mean) and its output c; the driver's table of level thrusts, last.
+COUNT, ORDER, TOP, DEADBAND, FORWARD, REVERSE, BINV = 0, 1, 2, 3, 4, 5, 6
+BODY = BINV + 6 * MAX_THRUSTERS
+EFFICIENCY = BODY + 6 * MAX_THRUSTERS
+T_FAULT = EFFICIENCY + MAX_THRUSTERS
+STUCK = T_FAULT + MAX_THRUSTERS  # 1: stuck from t_fault on
+STUCK_AT = STUCK + MAX_THRUSTERS
+AD = STUCK_AT + MAX_THRUSTERS
+BD = AD + MAX_ORDER * MAX_ORDER
+C_MEAN = BD + MAX_ORDER
+D_MEAN = C_MEAN + MAX_ORDER
+C_LAG = D_MEAN + 1
+TABLE = C_LAG + MAX_ORDER
+# The state array: each thruster's lag state (thruster i at LAG + MAX_ORDER i), its gain and offset now, its
+# thrust, and the number of thrusters last told more than they give.
+LAG = 0
+GAIN = LAG + MAX_ORDER * MAX_THRUSTERS
+OFFSET = GAIN + MAX_THRUSTERS
+THRUST = OFFSET + MAX_THRUSTERS
+SATURATED = THRUST + MAX_THRUSTERS
+STATE_SIZE = SATURATED + 1
 
 
 @dataclass(frozen=True)
@@ -123,30 +152,6 @@ class Thrusters:
             columns.append([a, b, c, y * c - z * b, z * a - x * c, x * b - y * a])
         return [[col[i] for col in columns] for i in range(6)]
 
-    def command(self, tau, B_inv, table=None) -> list[float]:
-        """The thrust each driver is told to produce for ``tau``: allocated, then :meth:`drive`."""
-        return self.drive([sum(a * t for a, t in zip(row, tau)) for row in B_inv], table)
-
-    def drive(self, wanted, table=None) -> list[float]:
-        """The thrusts the drivers produce for the ``wanted`` ones: dead band, the command level whose thrust
-        on the curve is nearest, limited."""
-        table = table if table is not None else self.levels_thrust()
-        top = len(table) - 1
-        out = []
-        for f in wanted:
-            if abs(f) < self.deadband:
-                out.append(0.0)
-                continue
-            scale = self.forward if f > 0.0 else self.reverse
-            s = abs(f) / scale
-            k = bisect.bisect_left(table, s)
-            if k > top:
-                k = top
-            elif k > 0 and s - table[k - 1] <= table[k] - s:
-                k -= 1
-            out.append(math.copysign(table[k] * scale, f))
-        return out
-
     def lag(self) -> tuple[list[list[float]], list[float], list[float]]:
         """(A, b, c) of the lag in controllable canonical form, unit gain at rest."""
         den = [self.tau, 1.0]  # coefficients, highest power first
@@ -225,33 +230,61 @@ def expm(M) -> list[list[float]]:
 
 
 class ThrusterState:
-    """The n thrusts, lagging their commands."""
+    """The n thrusts, lagging their commands: the arrays ``params`` and ``state`` (offsets above) that the
+    functions below and the plant's advance work on."""
 
     def __init__(self, thrusters: Thrusters):
         self.thrusters = thrusters.validate()
         self.B = thrusters.allocation()
         self.B_inv = pseudo_inverse(self.B)
-        self.table = thrusters.levels_thrust()
         self.A, self.b, self.c = thrusters.lag()
-        self.x = [[0.0] * len(self.b) for _ in thrusters.positions]  # each thruster's lag state
-        self.thrust = [0.0] * len(thrusters.positions)
-        self.efficiency = thrusters.efficiencies()
-        self.t_fault = thrusters.fault_times()
-        self.stuck = thrusters.stuck_thrusts()
-        self.gain = [1.0] * len(self.thrust)  # each thruster's share of its lagged thrust now (0: dead or stuck)
-        self.offset = [0.0] * len(self.thrust)  # and the thrust it gives whatever it is told (stuck)
+        table = thrusters.levels_thrust()
+        n = len(thrusters.positions)
+        p = [0.0] * (TABLE + len(table))
+        p[COUNT], p[ORDER], p[TOP] = n, len(self.b), len(table) - 1
+        p[DEADBAND], p[FORWARD], p[REVERSE] = thrusters.deadband, thrusters.forward, thrusters.reverse
+        for i, row in enumerate(self.B_inv):
+            p[BINV + 6 * i:BINV + 6 * i + 6] = row
+        for r, row in enumerate(self.B):
+            p[BODY + MAX_THRUSTERS * r:BODY + MAX_THRUSTERS * r + n] = row
+        for i, (e, t0, f) in enumerate(zip(thrusters.efficiencies(), thrusters.fault_times(),
+                                           thrusters.stuck_thrusts())):
+            p[EFFICIENCY + i], p[T_FAULT + i] = e, t0
+            p[STUCK + i], p[STUCK_AT + i] = (0.0, 0.0) if f is None else (1.0, f)
+        p[C_LAG:C_LAG + len(self.c)] = self.c
+        p[TABLE:] = table
+        self.params = array("d", p)
+        state = [0.0] * STATE_SIZE
+        state[GAIN:GAIN + n] = [1.0] * n  # healthy until a fault's time
+        self.state = array("d", state)
         self.rank = 6
-        self.saturated = 0
+        self._ranked = self.gain
         self._h = None
 
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_h", "_step")}
+    @property
+    def thrust(self) -> list[float]:
+        return self.state[THRUST:THRUST + len(self.B[0])].tolist()
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state, _h=None)
+    @property
+    def gain(self) -> list[float]:
+        """Each thruster's share of its lagged thrust now (0: dead or stuck)."""
+        return self.state[GAIN:GAIN + len(self.B[0])].tolist()
 
-    def body(self, f) -> list[float]:
-        return [sum(b * x for b, x in zip(row, f)) for row in self.B]
+    @property
+    def saturated(self) -> int:
+        return int(self.state[SATURATED])
+
+    def prepare(self, h: float) -> None:
+        """Make the lag's step over sub-steps of length h ready (computed once per h)."""
+        if h != self._h:
+            self._discretise(h)
+
+    def settle(self) -> None:
+        """After a step: the rank of the allocation with the faults now applied, if they changed."""
+        gain = self.gain
+        if gain != self._ranked:
+            self._ranked = gain
+            self.rank = rank([[b * g for b, g in zip(row, gain)] for row in self.B])
 
     def _discretise(self, h: float) -> None:
         """Exact zero-order-hold step of the lag over h, and the mean output over it, from one exponential
@@ -259,36 +292,90 @@ class ThrusterState:
         n = len(self.b)
         M = [self.A[i] + [0.0, self.b[i]] for i in range(n)] + [self.c + [0.0, 0.0], [0.0] * (n + 2)]
         E = expm([[x * h for x in row] for row in M])
-        self._step = ([row[:n] for row in E[:n]], [row[n + 1] for row in E[:n]],
-                      [x / h for x in E[n][:n]], E[n][n + 1] / h)
+        p = self.params
+        for i in range(n):
+            p[AD + MAX_ORDER * i:AD + MAX_ORDER * i + n] = array("d", E[i][:n])
+            p[BD + i] = E[i][n + 1]
+            p[C_MEAN + i] = E[n][i] / h
+        p[D_MEAN] = E[n][n + 1] / h
         self._h = h
 
-    def substeps(self, tau, n: int, h: float, t: float = 0.0) -> list[list[float]]:
-        """The mean body force over each of n sub-steps of length h with ``tau`` commanded (and held), the
-        step starting at time t."""
-        wanted = [sum(a * x for a, x in zip(row, tau)) for row in self.B_inv]
-        command = self.thrusters.drive(wanted, self.table)
-        peak = self.table[-1]
-        self.saturated = sum(1 for f in wanted
-                             if abs(f) > peak * (self.thrusters.forward if f > 0.0 else self.thrusters.reverse))
-        if h != self._h:
-            self._discretise(h)
-        Ad, bd, c_mean, d_mean = self._step
-        forces = []
-        for k in range(n):
-            self._faults(t + k * h)
-            mean = []
-            for i, (x, u) in enumerate(zip(self.x, command)):
-                mean.append(self.gain[i] * (sum(a * s for a, s in zip(c_mean, x)) + d_mean * u) + self.offset[i])
-                self.x[i] = [sum(a * s for a, s in zip(row, x)) + b * u for row, b in zip(Ad, bd)]
-            forces.append(self.body(mean))
-        self.thrust = [g * sum(a * s for a, s in zip(self.c, x)) + o for g, x, o in zip(self.gain, self.x, self.offset)]
-        return forces
 
-    def _faults(self, t: float) -> None:
-        now = [t >= t0 - EPS for t0 in self.t_fault]
-        gain = [(0.0 if f is not None else e) if on else 1.0 for on, e, f in zip(now, self.efficiency, self.stuck)]
-        self.offset = [f if on and f is not None else 0.0 for on, f in zip(now, self.stuck)]
-        if gain != self.gain:
-            self.gain = gain
-            self.rank = rank([[b * g for b, g in zip(row, gain)] for row in self.B])
+def thrusters_command(tp, ts, tau, command) -> None:
+    """The thrust each driver is told to produce for the body force ``tau`` into ``command``: allocated
+    (B^+ tau), then the dead band, the command level whose thrust on the curve is nearest (the lower on a
+    tie), limited; and the number of thrusters told more than they give."""
+    m = int(tp[COUNT])
+    top = int(tp[TOP])
+    peak = tp[TABLE + top]
+    saturated = 0.0
+    for i in range(m):
+        f = 0.0
+        for j in range(6):
+            f = f + tp[BINV + 6 * i + j] * tau[j]
+        scale = tp[FORWARD] if f > 0.0 else tp[REVERSE]
+        if abs(f) > peak * scale:
+            saturated = saturated + 1.0
+        if abs(f) < tp[DEADBAND]:
+            command[i] = 0.0
+        else:
+            s = abs(f) / scale
+            lo = 0
+            hi = top + 1
+            while lo < hi:  # the first level whose thrust is not below s (bisect_left)
+                mid = (lo + hi) // 2
+                if tp[TABLE + mid] < s:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            k = lo
+            if k > top:
+                k = top
+            elif k > 0 and s - tp[TABLE + k - 1] <= tp[TABLE + k] - s:
+                k = k - 1
+            command[i] = math.copysign(tp[TABLE + k] * scale, f)
+    ts[SATURATED] = saturated
+
+
+def thrusters_substep(tp, ts, command, t: float, body) -> None:
+    """A sub-step from time t with ``command`` held: each thruster's faults at t, its mean thrust over the
+    sub-step (its gain times the lag's mean output, plus a stuck thrust), the lag's exact step; the mean
+    body force B f into ``body``."""
+    m = int(tp[COUNT])
+    n = int(tp[ORDER])
+    mean = [0.0] * MAX_THRUSTERS
+    lagged = [0.0] * MAX_ORDER
+    for i in range(m):
+        on = t >= tp[T_FAULT + i] - EPS
+        stuck = tp[STUCK + i] != 0.0
+        ts[GAIN + i] = (0.0 if stuck else tp[EFFICIENCY + i]) if on else 1.0
+        ts[OFFSET + i] = tp[STUCK_AT + i] if on and stuck else 0.0
+        x = LAG + MAX_ORDER * i
+        u = command[i]
+        y = 0.0
+        for j in range(n):
+            y = y + tp[C_MEAN + j] * ts[x + j]
+        mean[i] = ts[GAIN + i] * (y + tp[D_MEAN] * u) + ts[OFFSET + i]
+        for r in range(n):
+            a = 0.0
+            for j in range(n):
+                a = a + tp[AD + MAX_ORDER * r + j] * ts[x + j]
+            lagged[r] = a + tp[BD + r] * u
+        for r in range(n):
+            ts[x + r] = lagged[r]
+    for r in range(6):
+        f = 0.0
+        for i in range(m):
+            f = f + tp[BODY + MAX_THRUSTERS * r + i] * mean[i]
+        body[r] = f
+
+
+def thrusters_output(tp, ts) -> None:
+    """Each thruster's thrust now: its gain times the lag's output, plus a stuck thrust."""
+    m = int(tp[COUNT])
+    n = int(tp[ORDER])
+    for i in range(m):
+        y = 0.0
+        for j in range(n):
+            y = y + tp[C_LAG + j] * ts[LAG + MAX_ORDER * i + j]
+        ts[THRUST + i] = ts[GAIN + i] * y + ts[OFFSET + i]

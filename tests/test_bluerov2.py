@@ -75,16 +75,21 @@ def test_a_thrust_lags_its_command_as_the_measured_transfer_function():
     from scipy import signal
 
     from plant.parameters import thruster_geometry
-    from plant.thrusters import Thrusters, ThrusterState
+    from plant.thrusters import BINV, Thrusters, ThrusterState, thrusters_command, thrusters_output, thrusters_substep
 
     t = ThrusterState(Thrusters(*thruster_geometry("bluerov2_heavy"), tau=ROV["thruster.tau"],
                                 lag_zero=ROV["thruster.lag.zero"], lag_wn=ROV["thruster.lag.wn"],
                                 lag_zeta=ROV["thruster.lag.zeta"], deadband=0.0, levels=1000))
-    t.B_inv = [[1.0 if i == j == 0 else 0.0 for j in range(6)] for i in range(8)]  # thruster 1 gets tau.X
+    for i in range(8 * 6):  # thruster 1 gets tau.X
+        t.params[BINV + i] = 1.0 if i == 0 else 0.0
+    t.prepare(0.01)
     times = np.arange(1, 21) * 0.01
     response = []
     for _ in times:
-        t.substeps([10.0, 0, 0, 0, 0, 0], 1, 0.01)
+        driven = [0.0] * 8
+        thrusters_command(t.params, t.state, [10.0, 0, 0, 0, 0, 0], driven)
+        thrusters_substep(t.params, t.state, driven, 0.0, [0.0] * 6)
+        thrusters_output(t.params, t.state)
         response.append(t.thrust[0])
     _, y = signal.step(signal.TransferFunction([6136, 108700], [1, 89, 9258, 108700]), T=np.r_[0, times])
     np.testing.assert_allclose(response, 10.0 * y[1:], rtol=0, atol=2e-3)  # the factored form's rounding

@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 import pytest
 
 from plant.parameters import parameter_set, thruster_geometry
-from plant.thrusters import Thrusters, ThrusterState
+from plant.thrusters import (
+    BINV,
+    MAX_THRUSTERS,
+    Thrusters,
+    ThrusterState,
+    thrusters_command,
+    thrusters_output,
+    thrusters_substep,
+)
 
 from .conftest import simulate
 
@@ -63,6 +72,25 @@ def thrusters(**kw) -> ThrusterState:
     return ThrusterState(Thrusters(*thruster_geometry("leonard"), **kw))
 
 
+def command(state: ThrusterState, tau, B_inv=None) -> list[float]:
+    """The thrusts the drivers produce for tau, allocated by the state's B^+ or by ``B_inv``."""
+    for i, row in enumerate(B_inv or ()):
+        state.params[BINV + 6 * i:BINV + 6 * i + 6] = array("d", row)
+    out = [0.0] * MAX_THRUSTERS
+    thrusters_command(state.params, state.state, tau, out)
+    return out[:len(state.B[0])]
+
+
+def step(state: ThrusterState, tau, h: float) -> list[float]:
+    """One sub-step of length h from t = 0 with tau commanded: the mean body force over it."""
+    state.prepare(h)
+    driven, body = [0.0] * MAX_THRUSTERS, [0.0] * 6
+    thrusters_command(state.params, state.state, tau, driven)
+    thrusters_substep(state.params, state.state, driven, 0.0, body)
+    thrusters_output(state.params, state.state)
+    return body
+
+
 def test_the_allocation_round_trips_and_is_full_rank():
     state = thrusters()
     product = np.array(state.B) @ np.array(state.B_inv)
@@ -84,18 +112,17 @@ def test_dead_band_quantisation_limits_and_lag_of_the_thrusters():
     t = thrusters()
     f_max, f_rev, levels = 21.6, 14.0, 127
     # three vertical thrusters share tau_Z: 0.9 N is 0.3 N each, inside the 0.4 N dead band
-    assert t.thrusters.command([0, 0, 0.9, 0, 0, 0], t.B_inv) == [0.0] * 6
+    assert command(t, [0, 0, 0.9, 0, 0, 0]) == [0.0] * 6
     # 10 N of surge is 5 N per surge thruster: level round(5 / 21.6 * 127) = 29
-    cmd = t.thrusters.command([10.0, 0, 0, 0, 0, 0], t.B_inv)
+    cmd = command(t, [10.0, 0, 0, 0, 0, 0])
     assert cmd[0] == pytest.approx(29 / levels * f_max) and cmd[1] == cmd[0]
     # limits, forward and reverse
-    assert t.thrusters.command([0, 0, 1e3, 0, 0, 0], t.B_inv)[3:] == [f_max] * 3
-    assert t.thrusters.command([0, 0, -1e3, 0, 0, 0], t.B_inv)[3:] == [-f_rev] * 3
+    assert command(t, [0, 0, 1e3, 0, 0, 0])[3:] == [f_max] * 3
+    assert command(t, [0, 0, -1e3, 0, 0, 0])[3:] == [-f_rev] * 3
     # first-order lag: the mean thrust over the first 50 ms of a step, and the state after it
     tau, dt = 0.1, 0.05
-    forces = t.substeps([0, 0, 1e3, 0, 0, 0], 1, dt)
     mean = 3 * f_max * (1 - tau / dt * (1 - math.exp(-dt / tau)))
-    assert forces[0][2] == pytest.approx(mean, rel=1e-12)
+    assert step(t, [0, 0, 1e3, 0, 0, 0], dt)[2] == pytest.approx(mean, rel=1e-12)
     assert t.thrust[3] == pytest.approx(f_max * (1 - math.exp(-dt / tau)), rel=1e-12)
 
 
@@ -135,7 +162,7 @@ def test_a_command_at_the_dead_band_passes_and_each_direction_quantises_on_its_o
     forward limit (21.6 N / 127 levels), -0.5 N on the reverse one (14 N / 127)."""
     state = thrusters()
     identity = [[1.0 if i == j else 0.0 for j in range(6)] for i in range(6)]
-    got = state.thrusters.command([0.4, 0.39, 0.5, -0.5, 0.0, -0.4], identity)
+    got = command(state, [0.4, 0.39, 0.5, -0.5, 0.0, -0.4], identity)
     forward, reverse = 21.6 / 127, 14.0 / 127
     assert got == pytest.approx([round(0.4 / forward) * forward, 0.0, round(0.5 / forward) * forward,
                                  -round(0.5 / reverse) * reverse, 0.0, -round(0.4 / reverse) * reverse], rel=1e-12)
