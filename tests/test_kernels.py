@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from array import array
 from pathlib import Path
 
 import pytest
@@ -23,11 +24,14 @@ from controller.observer import SCHEMES, StaObserver
 from cosim.api import run
 from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario
+from cosim.studies.tank import load_tank
 from fmus.build import compile_kernels
 from plant import native
 from plant.auv import Payload, compile_model, native_advance
+from plant.ccode import Signature, Untranslatable, translate
 from plant.kinematics import SingularAttitudeError
-from plant.parameters import load_vehicle
+from plant.parameters import load_vehicle, thruster_geometry
+from plant.thrusters import Thrusters, ThrusterState
 
 SCENARIOS = sorted(p.stem for p in (Path(__file__).parent.parent / "cosim" / "scenarios").glob("*.toml"))
 
@@ -91,6 +95,60 @@ def test_the_plant_kernel_advances_to_the_interpreted_bits(plant_kernel, state, 
                 kernel(state, force, n, h)
         return
     assert bits(kernel(state, force, n, h)) == bits(want)
+
+
+LAGS = {"first order": {}, "second-order pair": {"lag_wn": 60.0, "lag_zeta": 0.6},
+        "pair and zero": {"lag_wn": 90.0, "lag_zeta": 0.45, "lag_zero": 0.02}}
+fault = st.tuples(st.floats(-0.1, 0.4), st.sampled_from([1.0, 0.7, 0.0]), st.one_of(st.none(), st.floats(-14.0, 21.6)))
+
+
+@settings(max_examples=120, deadline=None)
+@given(geometry=st.sampled_from(["leonard", "bluerov2_heavy"]), lag=st.sampled_from(sorted(LAGS)),
+       deadband=st.floats(0.0, 3.0), levels=st.sampled_from([1, 5, 127, 1000]), tau=st.floats(0.02, 0.2),
+       faults=st.lists(fault, min_size=8, max_size=8),
+       commands=st.lists(st.lists(st.floats(-150.0, 150.0), min_size=6, max_size=6), min_size=3, max_size=3),
+       w=st.lists(st.floats(-5.0, 5.0), min_size=8, max_size=8), current=st.booleans(), hanging=st.booleans(),
+       n=st.integers(1, 8), h=st.floats(0.002, 0.05), t0=st.floats(0.0, 0.2))
+def test_the_thrusters_in_the_plant_kernel_give_the_interpreted_bits(plant_kernel, geometry, lag, deadband, levels,
+                                                                    tau, faults, commands, w, current, hanging, n,
+                                                                    h, t0):
+    """Any lag order, dead band, driver resolution (a command past the limits saturates), fault times falling
+    within a step, dead, weak and stuck thrusters, either geometry, every variant of the model text: three
+    steps of the compiled advance with thrusters give the interpreted one's bits (state, applied force and the
+    thrusters' state: lags, gains, thrusts, saturation count), or stop at the same singular pitch."""
+    positions, directions = thruster_geometry(geometry)
+    count = len(positions)
+    t_fault, efficiency, stuck = (tuple(column[:count]) for column in zip(*faults))
+    thrusters = Thrusters(positions, directions, deadband=deadband, levels=levels, tau=tau, t_fault=t_fault,
+                          efficiency=efficiency, stuck=stuck, **LAGS[lag])
+    v = load_vehicle(geometry)
+    payload = Payload(m=0.335, r=(0.05, -0.02, 0.1), floor_z=10.0)
+    model = (v, v.B + 2.0, [1.0] * 6, payload, payload.wet_weight(v.g) if hanging else 0.0)
+    logs = []
+    for advance in (compile_model(*model, current=current, thrusters=True)[1],
+                    native_advance(plant_kernel, *model, current=current, thrusters=True)):
+        state, applied = ThrusterState(thrusters), array("d", [0.0] * 6)
+        state.prepare(h)
+        x, t, log = [0.0] * 6 + [0.1, -0.05, 0.02, 0.0, 0.01, 0.0], t0, []
+        try:
+            for command in commands:
+                x = advance(x, w if current else w[:6], n, h, command, state.params, state.state, t, applied)
+                log += bits([*x, *applied, *state.state])
+                t += n * h
+        except SingularAttitudeError as err:  # stuck thrusters may pitch it over: both stop with the same angle
+            log.append(str(err))
+        logs.append(log)
+    assert logs[0] == logs[1]
+
+
+def test_the_translator_refuses_a_floor_division_of_floats_and_floors_integers():
+    """// is C's truncating division unless told otherwise; the kernels' subset takes it of integers only."""
+    source = "def f(a, out):\n    out[0] = a // 2.0\n"
+    with pytest.raises(Untranslatable, match="// of something other than integers"):
+        translate(source, {"f": Signature({"a": "double", "out": "double*"})})
+    text = translate("def f(a, out):\n    k = a // 2\n", {"f": Signature({"a": "long", "out": "double*"},
+                                                                          longs={"k"})})
+    assert "py_floordiv(a, 2L)" in text
 
 
 def test_the_plant_kernel_stops_at_the_singular_pitch_with_the_interpreters_angle(compiled):
@@ -182,6 +240,28 @@ def test_every_scenario_and_law_gives_the_same_columns_compiled_and_interpreted(
     for path in csvs:
         twin = tmp_path / "interpreted" / path.relative_to(tmp_path / "compiled")
         assert path.read_bytes() == twin.read_bytes(), path
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_the_tanks_conditions_give_the_same_bytes_compiled_and_interpreted(fmus, fmus3, monkeypatch, fmi):
+    """Leonard in the pool (sensor chain, thrusters with their dead band and lag, tether, latencies, the tank's
+    coupling) through the FMUs of both FMI versions: every column of every scenario, byte for byte, for the
+    draws of the first two samples (which differ in their latencies)."""
+    folder = next(iter((fmus if fmi == 2 else fmus3).values())).parent
+    for campaign in load_tank(samples=2).campaigns().values():
+        for draw in campaign.draws():
+            overrides: dict = {}
+            for target, value in draw.items():
+                component, _, name = target.partition(".")
+                overrides.setdefault(component, {})[name] = value
+            campaign.scenario.stop_time = 4.0
+            runs = []
+            for forced in ("", "1"):
+                monkeypatch.setenv(native.PURE_PYTHON, forced)
+                system = build_system(campaign.scenario, campaign.laws[-1], folder, overrides=overrides,
+                                      algorithm=campaign.algorithm)
+                runs.append(run_system(system).data)
+            assert runs[0].dtype == runs[1].dtype and runs[0].tobytes() == runs[1].tobytes(), (campaign.name, draw)
 
 
 def test_the_fmus_carry_their_kernels(fmus):
