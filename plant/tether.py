@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .kinematics import rotation_rows
+from .kinematics import rotation
 
 
 @dataclass(frozen=True)
@@ -44,15 +44,20 @@ class Tether:
 
     def force(self, x) -> list[float]:
         """The body-frame generalised force (N, N m) of the tether on the vehicle in state ``x`` = [eta, nu]."""
-        R = rotation_rows(x[3], x[4], x[5])
+        R = [0.0] * 9
+        rotation(x[3], x[4], x[5], R)
+        R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
         rx, ry, rz = self.r
-        L = max(0.0, x[2] + R[2][0] * rx + R[2][1] * ry + R[2][2] * rz)  # the attachment's depth
+        L = max(0.0, x[2] + R20 * rx + R21 * ry + R22 * rz)  # the attachment's depth
         u, v, w, p, q, r = x[6:]
-        # the attachment's velocity: body (v + omega x r), then its horizontal earth components
-        vb = (u + q * rz - r * ry, v + r * rx - p * rz, w + p * ry - q * rx)
-        vx = sum(a * b for a, b in zip(R[0], vb))
-        vy = sum(a * b for a, b in zip(R[1], vb))
+        # the attachment's velocity: body (v + omega x r), then its horizontal earth components; each sum
+        # starts from 0.0, as sum() does (a sum of zeros is +0.0)
+        vb0, vb1, vb2 = u + q * rz - r * ry, v + r * rx - p * rz, w + p * ry - q * rx
+        vx = 0.0 + R00 * vb0 + R01 * vb1 + R02 * vb2
+        vy = 0.0 + R10 * vb0 + R11 * vb1 + R12 * vb2
         k = 0.5 * self.rho_water * self.Cd * self.d * L / 3.0 * math.hypot(vx, vy)
-        earth = (-k * vx, -k * vy, self.w * L)
-        fx, fy, fz = (sum(R[i][j] * earth[i] for i in range(3)) for j in range(3))  # R^T F
+        ex, ey, ez = -k * vx, -k * vy, self.w * L
+        fx = 0.0 + R00 * ex + R10 * ey + R20 * ez  # R^T F
+        fy = 0.0 + R01 * ex + R11 * ey + R21 * ez
+        fz = 0.0 + R02 * ex + R12 * ey + R22 * ez
         return [fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx]
