@@ -22,6 +22,7 @@ OUT_ETA = [f"eta.{n}" for n in ETA]
 OUT_NU = [f"nu.{n}" for n in NU]
 OUT_Y = [f"y.{n}" for n in ETA + NU]
 OUT_TAU = [f"tau_applied.{d}" for d in DOF_FORCES]
+OUT_STATE = tuple(OUT_ETA + OUT_NU)  # one span of the table: eta then nu
 ETA0 = [f"eta0.{n}" for n in ETA]
 NU0 = [f"nu0.{n}" for n in NU]
 SIGMA = [f"sigma.{n}" for n in ETA + NU]
@@ -32,7 +33,8 @@ CURVE = [f"thruster.curve.c{k}" for k in (1, 3, 5, 7, 9)]
 LAG = ("thruster.lag.zero", "thruster.lag.wn", "thruster.lag.zeta")
 LAYOUT = [[f"thruster{i}.{a}" for a in THRUSTER_AXES] for i in range(1, MAX_THRUSTERS + 1)]
 LAYOUT_UNITS = ["m"] * 3 + [None] * 3
-OUT_THRUST = [f"thruster{i}.thrust" for i in range(1, MAX_THRUSTERS + 1)]
+THRUST = [f"thruster{i}.thrust" for i in range(1, MAX_THRUSTERS + 1)]
+OUT_THRUST = {n: tuple(THRUST[:n]) for n in range(1, MAX_THRUSTERS + 1)}  # the first n, made once (a step's cost)
 OUT_VALID = [f"y_valid.{c}" for c in CHANNELS]
 FAULT_FIELDS = ("mode", "t", "duration", "bias", "drift")
 FAULTS = [[f"fault.{c}.{f}" for f in FAULT_FIELDS] for c in CHANNELS]
@@ -56,7 +58,7 @@ VARIABLES = tuple(
     + vector(OUT_Y, "output", ETA_UNITS + NU_UNITS, "measured (noisy)")
     + vector(OUT_TAU, "output", FORCE_UNITS, "saturated force actually applied")
     + [Variable(n, "output", 0.0, "N", f"thrust of thruster {i} along its direction (thrusters = 1; else 0)")
-       for i, n in enumerate(OUT_THRUST, 1)]
+       for i, n in enumerate(THRUST, 1)]
     + [Variable(n, "output", 1.0, "1", f"1 = y.{c} is a fresh measurement, 0 = a dropout (y.{c} holds its "
                 "last value)") for n, c in zip(OUT_VALID, CHANNELS)]
     + [
@@ -313,14 +315,14 @@ class AuvPlant(TableSlave):
 
     def _publish(self, dt, t):
         auv = self.auv
-        self.put(OUT_ETA, auv.x[:6])
-        self.put(OUT_NU, auv.x[6:])
+        self.put(OUT_STATE, auv.x)
         self.put(OUT_Y, auv.measure(dt, t))
         if auv.measurement.faults:
             self.put(OUT_VALID, auv.measurement.valid)
         self.put(OUT_TAU, auv.tau_applied)
         if auv.thruster_state is not None:
-            self.put(OUT_THRUST[:len(auv.thruster_state.thrust)], auv.thruster_state.thrust)
+            thrust = auv.thruster_state.thrust
+            self.put(OUT_THRUST[len(thrust)], thrust)
             self.v["thrusters.rank"] = auv.thruster_state.rank
             self.v["thrusters.saturated"] = auv.thruster_state.saturated
         if auv.current is not None:

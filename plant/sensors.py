@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 UNMEASURED = ("x", "y", "u", "v")  # no DVL, no camera positioning
+_UNMEASURED = tuple(CHANNELS.index(name) for name in UNMEASURED)
 
 
 FREEZE, DROPOUT = 1, 2
@@ -145,7 +146,6 @@ class Measurement:
             self.heave += dt / (s.heave_tau + dt) * (rate - self.heave)
         self.depth = depth
         y[8] = self.heave
-        for i, name in enumerate(CHANNELS):
-            if name in UNMEASURED:
-                y[i] = 0.0
+        for i in _UNMEASURED:
+            y[i] = 0.0
         return y
