@@ -89,7 +89,7 @@ INTEGRAL, SENT, FORCE, F_PREV, K_HAT, PSI, PSI_SET, F_PREV_SET, STATE = 0, 6, 12
 # inputs and outputs
 ETA, NU, ETA_D, ETA_D_DOT, ETA_D_DDOT, INPUTS = 0, 6, 12, 18, 24, 30
 INPUT_NAMES = ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_ddot")
-TAU, TAU_ETA, ERROR, D_HAT, SIGMA_HAT, K_HAT_OUT, SATURATED, OUTPUTS = 0, 6, 12, 18, 24, 30, 31, 32
+TAU, TAU_ETA, D_HAT, ERROR, SIGMA_HAT, K_HAT_OUT, SATURATED, OUTPUTS = 0, 6, 12, 18, 24, 30, 31, 32
 
 
 class InputNotFinite(ValueError):
@@ -198,7 +198,14 @@ class Controller:
             self._params[i] = x
 
     def update(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot) -> ControlOutput:
-        inputs = array("d", [*eta, *nu, *eta_d, *eta_d_dot, *eta_d_ddot])
+        out = self.compute([*eta, *nu, *eta_d, *eta_d_dot, *eta_d_ddot]).tolist()
+        return ControlOutput(out[TAU:TAU + 6], out[TAU_ETA:TAU_ETA + 6], out[ERROR:ERROR + 6], out[D_HAT:D_HAT + 6],
+                             out[SIGMA_HAT:SIGMA_HAT + 6], out[K_HAT_OUT], out[SATURATED] != 0.0)
+
+    def compute(self, row) -> array:
+        """One sample from its inputs in a row (eta, nu, eta_d, eta_d_dot, eta_d_ddot: the offsets above): the
+        outputs' array (offsets above), valid until the next sample."""
+        inputs = array("d", row)
         if len(inputs) != INPUTS:
             raise ValueError(f"a sample takes 6 numbers for each of {', '.join(INPUT_NAMES)}, not {len(inputs)} in all")
         out = self._out
@@ -216,9 +223,7 @@ class Controller:
         except InputNotFinite as bad:
             i = bad.args[0] // 6
             raise ValueError(f"input {INPUT_NAMES[i]} = {inputs[6 * i:6 * i + 6].tolist()} is not finite") from None
-        out = out.tolist()
-        return ControlOutput(out[TAU:TAU + 6], out[TAU_ETA:TAU_ETA + 6], out[ERROR:ERROR + 6], out[D_HAT:D_HAT + 6],
-                             out[SIGMA_HAT:SIGMA_HAT + 6], out[K_HAT_OUT], out[SATURATED] != 0.0)
+        return out
 
 
 def sample(p, nm, op, os, st, inp, out) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from controller.laws import LAWS, Controller, Gains
+from controller.laws import D_HAT, ERROR, INPUT_NAMES, K_HAT_OUT, LAWS, SIGMA_HAT, TAU, TAU_ETA, Controller, Gains
 from controller.nominal import NominalModel
 from controller.observer import DEFAULT_L, SCHEMES, StaObserver, resolve_gains
 from fmus.table import TableSlave, Variable, vector
@@ -38,6 +38,13 @@ INPUTS = {key: names(key) for key in ("eta", "nu", "eta_d", "eta_d_dot", "eta_d_
 INPUTS["nu"] = names("nu", ("u", "v", "w", "p", "q", "r"))
 OUTPUTS = {"tau": names("tau", FORCES), "tau_eta": names("tau_eta"), "d_hat": names("d_hat"), "e": names("e"),
            "sigma_hat": names("sigma_hat")}
+# a sample's inputs and outputs in the order of the controller's arrays (controller.laws offsets), which is
+# the table's: one span of it each way
+INPUT_ROW = tuple(n for key in INPUT_NAMES for n in INPUTS[key])
+OUTPUT_ROW = tuple(n for _, names_ in sorted([(TAU, OUTPUTS["tau"]), (TAU_ETA, OUTPUTS["tau_eta"]),
+                                               (D_HAT, OUTPUTS["d_hat"]), (ERROR, OUTPUTS["e"]),
+                                               (SIGMA_HAT, OUTPUTS["sigma_hat"]), (K_HAT_OUT, ["K_hat"])])
+                   for n in names_)
 
 VARIABLES = tuple(
     vector(INPUTS["eta"], "input", POSE_UNITS, "measured NED pose")
@@ -298,7 +305,5 @@ class StaController(TableSlave):
         if abs(h - Ts) > STEP_TOLERANCE * Ts:
             raise ValueError(f"communication step {h!r} s does not match the sample time Ts = {Ts!r} s")
         self.unsampled = 0.0
-        out = self.controller.update(*(self.get(INPUTS[k]) for k in INPUTS))
-        for key, names_ in OUTPUTS.items():
-            self.put(names_, getattr(out, key))
-        self.v["K_hat"] = out.K_hat
+        out = self.controller.compute(self.get(INPUT_ROW))
+        self.put(OUTPUT_ROW, out[:len(OUTPUT_ROW)])
