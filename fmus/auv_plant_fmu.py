@@ -173,6 +173,9 @@ VARIABLES = tuple(
                  "to its attachment (+ sinks)"),
         Variable("tether.d", "parameter", 0.0, "m", "tether diameter, for its cross-flow drag (0: none)", min=0.0),
         Variable("tether.Cd", "parameter", 1.2, None, "tether cross-flow drag coefficient", min=0.0),
+        Variable("tether.pull", "parameter", 0.0, "N", "horizontal pull of a tether whose top is off to the side "
+                 "(the pool's edge), at its attachment", min=0.0),
+        Variable("tether.bearing", "parameter", 0.0, "rad", "direction of that pull, earth frame (0 = +x)"),
     ]
     + vector(TETHER_R, "parameter", ["m"] * 3, "tether attachment point, body frame")
 )
@@ -213,7 +216,9 @@ k steps after it went in; before that the first measurement, and no force); a te
 to (tether.x, tether.y, tether.z): its hanging length L is that point's depth, its weight in water
 <code>tether.w</code> L pulls down (N/m, + sinks), and its drag 0.5 rho <code>tether.Cd</code>
 <code>tether.d</code> L |v| v / 3 opposes the point's horizontal velocity v (the speed grows linearly from
-the still top), both held over each step as the <code>w.*</code> inputs are.</li>
+the still top); a top off to the side adds <code>tether.pull</code> N horizontally towards
+<code>tether.bearing</code> (earth frame, 0 = +x), so a pull off the yaw axis turns the vehicle; all held over
+each step as the <code>w.*</code> inputs are.</li>
 <li>An ocean current of <code>current.speed</code> along <code>current.direction</code> (earth frame, 0 =
 towards +x), constant or a seeded first-order Gauss-Markov process (<code>current.model = 1</code>): the
 hydrodynamic terms (damping, added-mass Coriolis) take the velocity relative to the water, eta_dot = J nu_r +
@@ -261,7 +266,7 @@ class AuvPlant(TableSlave):
                 L=v["rope.L"], floor_z=v["floor.z"], rho_water=v["rho_water"],
             ),
             tether=Tether(w=v["tether.w"], d=v["tether.d"], Cd=v["tether.Cd"], r=tuple(self.get(TETHER_R)),
-                          rho_water=v["rho_water"]),
+                          rho_water=v["rho_water"], pull=v["tether.pull"], bearing=v["tether.bearing"]),
             tau_max=tuple(self.get(TAU_MAX)),
             thrusters=self._thrusters(),
             measurement_latency=int(v["latency.measurement"]),

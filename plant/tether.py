@@ -6,7 +6,9 @@ water, ``w`` per metre (positive: it sinks; a foam-jacketed tether floats, negat
 down by w L. Cross-flow drag, 0.5 rho Cd d v^2 per metre, acts on the hanging part; its speed grows
 linearly from the still top to the vehicle, so the drag sums to 0.5 rho Cd d L |v| v / 3, all of it
 taken here by the vehicle (an upper bound: the top carries a share). Moving along itself (heave) a
-tether feels only skin friction, which is neglected. Both are evaluated at the start of each
+tether feels only skin friction, which is neglected. A tether whose top is at the pool's edge rather than
+above the vehicle also pulls sideways: ``pull`` N horizontally, towards ``bearing`` (earth frame, 0 = +x),
+held as the operator holds the top. All three are evaluated at the start of each
 communication step and held over it, as the w.* inputs are: the hanging length moves by 6 mm at most
 in 50 ms at the paper's 0.12 m/s. Standard library only: this is code the plant FMU runs.
 """
@@ -26,18 +28,21 @@ class Tether:
     Cd: float = 1.2  # cross-flow drag coefficient of a circular cylinder at these Reynolds numbers
     r: tuple[float, float, float] = (0.0, 0.0, 0.0)  # attachment point, body frame, m
     rho_water: float = 1000.0
+    pull: float = 0.0  # horizontal pull towards the top, N
+    bearing: float = 0.0  # its direction, earth frame, rad (0 = +x, pi/2 = +y)
 
     @property
     def acts(self) -> bool:
-        return self.w != 0.0 or self.d * self.Cd > 0.0
+        return self.w != 0.0 or self.d * self.Cd > 0.0 or self.pull != 0.0
 
     def validate(self) -> Tether:
-        values = {"tether.w": self.w, "tether.d": self.d, "tether.Cd": self.Cd,
+        values = {"tether.w": self.w, "tether.d": self.d, "tether.Cd": self.Cd, "tether.pull": self.pull,
+                  "tether.bearing": self.bearing,
                   **dict(zip(("tether.x", "tether.y", "tether.z"), self.r))}
         for name, value in values.items():
             if not math.isfinite(value):
                 raise ValueError(f"parameter {name} = {value!r} is not a finite number")
-        for name in ("tether.d", "tether.Cd"):
+        for name in ("tether.d", "tether.Cd", "tether.pull"):
             if values[name] < 0.0:
                 raise ValueError(f"parameter {name} = {values[name]!r} must be >= 0")
         return self
@@ -53,6 +58,6 @@ class Tether:
         vx = sum(a * b for a, b in zip(R[0], vb))
         vy = sum(a * b for a, b in zip(R[1], vb))
         k = 0.5 * self.rho_water * self.Cd * self.d * L / 3.0 * math.hypot(vx, vy)
-        earth = (-k * vx, -k * vy, self.w * L)
+        earth = (self.pull * math.cos(self.bearing) - k * vx, self.pull * math.sin(self.bearing) - k * vy, self.w * L)
         fx, fy, fz = (sum(R[i][j] * earth[i] for i in range(3)) for j in range(3))  # R^T F
         return [fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx]

@@ -97,17 +97,34 @@ def test_a_tether_drags_the_vehicle_by_half_rho_Cd_d_L_v_squared_over_three(fmus
     assert tethered["nu.q"][-1] > 0.0 == free["nu.q"][-1]
 
 
+def test_a_tether_pulling_sideways_from_behind_the_yaw_axis_sways_and_turns_the_vehicle(fmus):
+    """At rest, heading 0, attached at x = -0.35 m on the yaw axis' level, a pull P towards +y (bearing pi/2):
+    body force (0, P, 0) and moment r x F = (0, 0, x P), so the first sway acceleration is P / (m - Y_vdot) and
+    the first yaw acceleration x P / (Iz - N_rdot) < 0 (the tail goes to +y, the nose turns to -y)."""
+    P, x, dt = 0.4, -0.35, 1e-3
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "h": 1e-4, "eta0.z": 1.0, "tether.pull": P, "tether.bearing":
+                                      np.pi / 2, "tether.x": x}, steps=1, dt=dt, outputs=["nu.v", "nu.r", "nu.u"])
+    sway, yaw = LEONARD["m"] - LEONARD["Yvdot"], LEONARD["Iz"] - LEONARD["Nrdot"]
+    print(f"after {dt} s: v {log['nu.v'][-1]:.6e} m/s (P dt / (m - Yvdot) {P * dt / sway:.6e}), r "
+          f"{log['nu.r'][-1]:.6e} rad/s (x P dt / (Iz - Nrdot) {x * P * dt / yaw:.6e})")
+    assert log["nu.v"][-1] == pytest.approx(P / sway * dt, rel=2e-3)
+    assert log["nu.r"][-1] == pytest.approx(x * P / yaw * dt, rel=2e-2)
+    assert abs(log["nu.u"][-1]) < 1e-3 * abs(log["nu.v"][-1])  # nothing along the body: the pull is across it
+
+
 angles = st.floats(-3.0, 3.0)
 small = st.floats(-0.5, 0.5)
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.tuples(st.floats(-0.5, 3.0), angles, st.floats(-1.2, 1.2), angles), st.tuples(*[small] * 6),
-       st.tuples(*[small] * 3), st.floats(-0.3, 0.3), st.floats(0.0, 0.02))
-def test_the_tethers_force_is_its_weight_and_drag_at_the_attachment_carried_into_the_body_frame(pose, nu, r, w, d):
+       st.tuples(*[small] * 3), st.floats(-0.3, 0.3), st.floats(0.0, 0.02), st.floats(0.0, 1.0), angles)
+def test_the_tethers_force_is_its_weight_and_drag_at_the_attachment_carried_into_the_body_frame(pose, nu, r, w, d,
+                                                                                               pull, bearing):
     """Against the matrix form at any attitude, attachment and velocity: hanging length L = the
-    attachment's depth (0 above the surface); earth force (-k v_x, -k v_y, w L) with k = 0.5 rho Cd d L |v_h| / 3
-    from the attachment's earth velocity R (v + omega x r); body force R^T F; moment r x (R^T F)."""
+    attachment's depth (0 above the surface); earth force (P cos b - k v_x, P sin b - k v_y, w L) with
+    k = 0.5 rho Cd d L |v_h| / 3 from the attachment's earth velocity R (v + omega x r) and the pull P towards
+    bearing b; body force R^T F; moment r x (R^T F)."""
     from plant.dynamics import Rzyx
     from plant.tether import Tether
 
@@ -117,9 +134,9 @@ def test_the_tethers_force_is_its_weight_and_drag_at_the_attachment_carried_into
     L = max(0.0, z + (R @ r)[2])
     v = R @ (np.array(nu[:3]) + np.cross(nu[3:], r))
     k = 0.5 * 1000.0 * 1.2 * d * L / 3.0 * np.hypot(v[0], v[1])
-    body = R.T @ np.array([-k * v[0], -k * v[1], w * L])
+    body = R.T @ np.array([pull * np.cos(bearing) - k * v[0], pull * np.sin(bearing) - k * v[1], w * L])
     expected = np.concatenate([body, np.cross(r, body)])
-    got = Tether(w=w, d=d, Cd=1.2, r=tuple(r)).force([0.0, 0.0, z, phi, theta, psi, *nu])
+    got = Tether(w=w, d=d, Cd=1.2, r=tuple(r), pull=pull, bearing=bearing).force([0.0, 0.0, z, phi, theta, psi, *nu])
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
 
 
@@ -131,6 +148,8 @@ def test_the_tethers_force_is_its_weight_and_drag_at_the_attachment_carried_into
     ({"trim.B": float("nan")}, "trim.B = nan is not a finite number"),
     ({"tether.w": float("nan")}, "parameter tether.w = nan is not a finite number"),
     ({"tether.Cd": -1.0}, "parameter tether.Cd = -1.0 must be >= 0"),
+    ({"tether.pull": -0.2}, "parameter tether.pull = -0.2 must be >= 0"),
+    ({"tether.bearing": float("inf")}, "parameter tether.bearing = inf is not a finite number"),
     *[({f"tether.{a}": float("inf")}, f"parameter tether.{a} = inf is not a finite number") for a in "xyz"],
 ])
 def test_bad_pool_parameters_are_refused_by_name(fmus, bad, message):
