@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.metrics import compute_metric, trapezoid
-from cosim.studies.campaign import CampaignError
+from cosim.studies.campaign import CampaignError, load_campaign, overrides
 from cosim.studies.tank import CLAIMS, TANK_FILE, load_tank, probability_interval
 
 SMALL = """
@@ -79,6 +79,39 @@ def test_the_paper_pool_gives_every_range_a_source_and_every_scenario_the_same_d
         assert c.scenario.parameters["plant"]["sensors"] == 1 and c.scenario.parameters["plant"]["thrusters"] == 1
     assert campaigns["s2_parametric"].scenario.parameters["plant"]["floater.B"] == 9.0  # the scenario's own stays
     assert [c.scenario for c in CLAIMS if c.scenario not in campaigns] == []
+
+
+def test_a_condition_of_each_experiment_is_drawn_apart_per_scenario_and_set_in_its_own_runs_only(tmp_path):
+    """each_scenario = true: one column per scenario, drawn independently (so a scenario's value says nothing of
+    another's), every campaign carrying all of them (the draws stay paired) and each run setting its own."""
+    path = tmp_path / "tank.toml"
+    path.write_text(SMALL.replace("[inference]", """[parameters."plant.tether.pull"]
+distribution = "uniform"
+low = 0.0
+high = 0.5
+each_scenario = true
+source = "the tether as it was laid for that run"
+[inference]"""))
+    tank = load_tank(path, samples=8)
+    assert [p.target for p in tank.parameters][-2:] == ["plant.tether.pull@s1_nominal",
+                                                         "plant.tether.pull@s2_parametric"]
+    draws = tank.campaigns()["s2_parametric"].draws()
+    s1, s2 = ([d[f"plant.tether.pull@{sc}"] for d in draws] for sc in ("s1_nominal", "s2_parametric"))
+    assert s1 != s2 and all(0.0 <= v <= 0.5 for v in s1 + s2)
+    assert tank.campaigns()["s1_nominal"].draws() == draws
+    plant = overrides(draws[3], "s2_parametric")["plant"]
+    assert plant["tether.pull"] == s2[3] and "tether.pull@s1_nominal" not in plant and plant["trim.B"] == \
+        draws[3]["plant.trim.B"]
+    assert overrides(draws[3], "s1_nominal")["plant"]["tether.pull"] == s1[3]
+    assert "tether.pull" not in overrides({"plant.tether.pull@s1_nominal": 0.3}, "s3_payload").get("plant", {})
+
+
+def test_each_scenario_belongs_to_tank_files_alone(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('name = "c"\nscenario = "s1_nominal"\nlaws = ["PD"]\nsamples = 2\n[parameters."plant.trim.B"]\n'
+                    'distribution = "uniform"\nlow = 0.0\nhigh = 1.0\neach_scenario = true\n')
+    with pytest.raises(CampaignError, match="each_scenario = True must be true or false, and true only in a tank"):
+        load_campaign(path)
 
 
 @pytest.mark.parametrize("edit, message", [

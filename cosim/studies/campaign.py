@@ -28,7 +28,7 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from statistics import NormalDist
 
@@ -55,7 +55,7 @@ from .store import FIXED, Store, export_csv
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "lognormal", "choice")
 METHODS = ("sobol", "random")
 KEYS = {"name", "scenario", "laws", "samples", "method", "seed", "metrics", "stop_time", "parameters"}
-SPEC_FIELDS = ("distribution", "low", "high", "mean", "std", "mu", "sigma", "values", "source")
+SPEC_FIELDS = ("distribution", "low", "high", "mean", "std", "mu", "sigma", "values", "source", "each_scenario")
 
 
 class CampaignError(ValueError):
@@ -68,7 +68,8 @@ def _number(value) -> bool:
 
 @dataclass(frozen=True)
 class Uncertain:
-    """One uncertain parameter ``component.parameter`` and its distribution."""
+    """One uncertain parameter ``component.parameter`` and its distribution. A target ``component.parameter@scenario``
+    is drawn for that scenario's runs alone (a condition of each experiment, not of the whole pool day)."""
 
     target: str
     distribution: str
@@ -87,7 +88,7 @@ class Uncertain:
 
     @property
     def parameter(self) -> str:
-        return self.target.split(".", 1)[1]
+        return self.target.split(".", 1)[1].partition("@")[0]
 
     def validate(self, where: str) -> Uncertain:
         field_ = f"{where}: parameters.{self.target}"
@@ -264,8 +265,22 @@ def load_campaign(path: str | Path, samples: int | None = None) -> Campaign:
     return Campaign(name, scenario, laws, params, n, method, seed, metrics, str(path))
 
 
-def parse_parameters(path: Path, table) -> list[Uncertain]:
-    """The ``[parameters."<component>.<name>"]`` tables of a campaign-like file, each checked."""
+def overrides(values: dict, scenario: str) -> dict[str, dict]:
+    """A draw's values as the parameters of each component in ``scenario``'s runs: a ``...@other`` value is
+    another scenario's own."""
+    out: dict[str, dict] = {}
+    for target, value in values.items():
+        target, _, only = target.partition("@")
+        if only in ("", scenario):
+            component, _, name = target.partition(".")
+            out.setdefault(component, {})[name] = value
+    return out
+
+
+def parse_parameters(path: Path, table, scenarios: tuple[str, ...] = ()) -> list[Uncertain]:
+    """The ``[parameters."<component>.<name>"]`` tables of a campaign-like file, each checked. A table with
+    ``each_scenario = true`` is drawn once per scenario of ``scenarios`` (a tank's), independently: one
+    ``<component>.<name>@<scenario>`` each."""
     if not isinstance(table, dict) or not table:
         raise CampaignError(f"{path}: parameters = {table!r} must be tables [parameters.\"<component>.<name>\"] "
                             "with a distribution each")
@@ -286,9 +301,13 @@ def parse_parameters(path: Path, table) -> list[Uncertain]:
         source = spec.get("source", "")
         if not isinstance(source, str):
             raise CampaignError(f"{path}: parameters.{target}: source = {source!r} must be text")
-        params.append(Uncertain(target, spec.get("distribution", ""), spec.get("low"), spec.get("high"),
-                                spec.get("mean"), spec.get("std"), spec.get("mu"), spec.get("sigma"),
-                                tuple(values), source).validate(str(path)))
+        each = spec.get("each_scenario", False)
+        if not isinstance(each, bool) or each and not scenarios:
+            raise CampaignError(f"{path}: parameters.{target}: each_scenario = {each!r} must be true or false, and "
+                                "true only in a tank file (its scenarios are the experiments drawn apart)")
+        p = Uncertain(target, spec.get("distribution", ""), spec.get("low"), spec.get("high"), spec.get("mean"),
+                      spec.get("std"), spec.get("mu"), spec.get("sigma"), tuple(values), source).validate(str(path))
+        params += [replace(p, target=f"{target}@{sc}") for sc in scenarios] if each else [p]
     return params
 
 
@@ -342,11 +361,8 @@ def run_one(fmus: dict[str, bytes], scenario_text: str, stop_time: float, law: s
             fmu_dir = materialize(fmus)
             scenario = parse_scenario(scenario_text, "campaign scenario")
             scenario.stop_time = stop_time
-            overrides: dict[str, dict] = {}
-            for target, value in values.items():
-                component, _, name = target.partition(".")
-                overrides.setdefault(component, {})[name] = value
-            system = build_system(scenario, law, fmu_dir, overrides=overrides, algorithm=algorithm)
+            system = build_system(scenario, law, fmu_dir, overrides=overrides(values, scenario.name),
+                                  algorithm=algorithm)
             timings: dict = {}
             try:
                 result = run_system(system, timings=timings, reuse=_REUSED)

@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 from ..metrics import unit  # noqa: E402
 from ..plots import COLORS  # noqa: E402
 from ..scenario import dump_scenario, parse_scenario  # noqa: E402
+from .campaign import overrides  # noqa: E402
 from .store import Store, write_atomically  # noqa: E402
 
 
@@ -148,9 +149,8 @@ def write_report(out: str | Path) -> Path:
     for w in summary["worst"]:
         name = f"{summary['campaign']}_sample{w['sample']}_{w['law']}"
         params = {k: dict(v) for k, v in scenario.parameters.items()}
-        for target, value in w["parameters"].items():
-            component, _, pname = target.partition(".")
-            params.setdefault(component, {})[pname] = value
+        for component, values in overrides(w["parameters"], scenario.name).items():
+            params.setdefault(component, {}).update(values)
         worst = type(scenario)(name, f"{summary['campaign']} sample {w['sample']}", [w["law"]], scenario.stop_time,
                                scenario.step_size, params, vehicle=scenario.vehicle)
         path = worst_dir / f"{name}.toml"

@@ -107,7 +107,7 @@ def load_tank(path: str | Path = TANK_FILE, samples: int | None = None) -> Tank:
     if unknown:
         raise CampaignError(f"{path}: fixed: unknown component {sorted(unknown)}; components are "
                             f"{', '.join(COMPONENTS)}")
-    params = parse_parameters(path, data["parameters"])
+    params = parse_parameters(path, data["parameters"], tuple(scenarios))
     for p in params:
         if not p.source.strip():
             raise CampaignError(f"{path}: parameters.{p.target}: a tank's range needs its source (where it comes "
