@@ -24,6 +24,7 @@ from controller.observer import SCHEMES, StaObserver
 from cosim.api import run
 from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario
+from cosim.studies.campaign import overrides
 from cosim.studies.tank import load_tank
 from fmus.build import compile_kernels
 from plant import native
@@ -244,22 +245,18 @@ def test_every_scenario_and_law_gives_the_same_columns_compiled_and_interpreted(
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_the_tanks_conditions_give_the_same_bytes_compiled_and_interpreted(fmus, fmus3, monkeypatch, fmi):
-    """Leonard in the pool (sensor chain, thrusters with their dead band and lag, tether, latencies, the tank's
-    coupling) through the FMUs of both FMI versions: every column of every scenario, byte for byte, for the
+    """Leonard in the pool (sensor chain, thrusters with their dead band and lag, tether with its pull, latencies,
+    the tank's coupling) through the FMUs of both FMI versions: every column of every scenario, byte for byte, for the
     draws of the first two samples (which differ in their latencies)."""
     folder = next(iter((fmus if fmi == 2 else fmus3).values())).parent
     for campaign in load_tank(samples=2).campaigns().values():
         for draw in campaign.draws():
-            overrides: dict = {}
-            for target, value in draw.items():
-                component, _, name = target.partition(".")
-                overrides.setdefault(component, {})[name] = value
             campaign.scenario.stop_time = 4.0
             runs = []
             for forced in ("", "1"):
                 monkeypatch.setenv(native.PURE_PYTHON, forced)
-                system = build_system(campaign.scenario, campaign.laws[-1], folder, overrides=overrides,
-                                      algorithm=campaign.algorithm)
+                system = build_system(campaign.scenario, campaign.laws[-1], folder,
+                                      overrides=overrides(draw, campaign.scenario.name), algorithm=campaign.algorithm)
                 runs.append(run_system(system).data)
             assert runs[0].dtype == runs[1].dtype and runs[0].tobytes() == runs[1].tobytes(), (campaign.name, draw)
 
