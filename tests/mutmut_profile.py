@@ -32,6 +32,10 @@ def main() -> None:
     mutmut.configuration.reset_config()
     from mutmut.__main__ import cli  # after the profile is in place: importing it reads the configuration
 
+    # `python -m tests.mutmut_profile` imported this folder as the package `tests`; left in place, pytest would
+    # import every test module through it, from this checkout instead of the mutants folder's copy, so a test
+    # edited during a run would change the run's verdicts (and mutmut's test listing fails on the mismatch)
+    sys.modules.pop("tests", None)
     cli()
 
 
