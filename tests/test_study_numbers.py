@@ -20,7 +20,18 @@ from cosim.studies.campaign import Uncertain
 from cosim.studies.faults import FaultCampaign, analyse, bootstrap_rate, success
 from cosim.studies.report import bootstrap_ci, summarize
 from cosim.studies.store import Store
-from cosim.studies.tank import CLAIMS, Inference, Tank, drivers, summarize_tank, write_tank_report
+from cosim.studies.tank import (
+    CLAIMS,
+    RESAMPLES,
+    Inference,
+    Tank,
+    _cell_lines,
+    _counts,
+    drivers,
+    probability_interval,
+    summarize_tank,
+    write_tank_report,
+)
 from cosim.studies.tune import Objective, Tuning, aggregate, choose, dominates, front
 
 NAN = math.nan
@@ -251,6 +262,86 @@ def test_drivers_are_the_parameters_whose_rank_correlation_is_at_least_the_bound
     two = {s: {"g": float(s >= 3)} for s in range(5)}
     assert [name for name, _ in drivers(metric, two)] == ["g"]
     assert [name for name, _ in drivers({s: float(s >= 3) for s in range(5)}, draws)] == ["c", "a", "b"]
+
+
+def test_a_rank_correlation_of_exactly_the_bound_is_a_driver_either_sign():
+    """The bound is 'at least 0.3 in size': against metric ranks 1-5, ranks 1 3 5 4 2 have squared
+    differences 0 + 1 + 4 + 0 + 9 = 14, rho = 1 - 6 * 14 / 120 = 0.3 exactly (scipy's float too), and
+    2 4 5 3 1 have 1 + 4 + 4 + 1 + 16 = 26, rho = -0.3. Both are drivers; '>' for '>=' drops both."""
+    metric = {s: float(s + 1) for s in range(5)}
+    ranks = {"up": [1, 3, 5, 4, 2], "down": [2, 4, 5, 3, 1]}
+    draws = {s: {name: float(r[s]) for name, r in ranks.items()} for s in range(5)}
+    assert drivers(metric, draws) == [("up", 0.3), ("down", -0.3)]  # equal |rho|: the parameters' order
+
+
+def test_the_factor_of_3_count_takes_both_ends_and_nothing_beyond():
+    """Our median over the tank's at 1/3 and 3 exactly is within a factor of 3; 0.3 and 3.5 are not, nor is
+    4 (a bound of 4 would count 3.5). Of five cells: 1/3, 1, 3 -> 3 of 5; inside 2 of 5; the paper's winner
+    in 1 of 2 comparisons."""
+    ratios, inside = [1 / 3, 0.3, 1.0, 3.0, 3.5], [True, False, True, False, False]
+    summary = {"_cells": [{"ratio": r, "inside": i} for r, i in zip(ratios, inside)],
+               "_winners": [{"paper": "RPD", "ours": "RPD"}, {"paper": "BS", "ours": "RBS"}]}
+    assert _counts(summary, numbers=True) == ("2 of 5", "3 of 5", "1 of 2")
+    assert _counts(summary) == ("the tank's value inside our 5-95 % band in **2 of 5** cells; our median within a "
+                                "factor of 3 of it in **3 of 5**; the paper's lowest-RMSE law reproduced by our "
+                                "medians in **1 of 2** comparisons")
+    summary["_cells"] = [{"ratio": 4.0, "inside": False}]
+    assert _counts(summary, numbers=True)[1] == "0 of 1"
+
+
+def test_the_tanks_cell_table_rounds_depth_to_4_digits_and_yaw_to_3_and_names_the_three_strongest_drivers():
+    """One line per cell: the tank's value, our measured median [p5, p95], inside or **no**, the ratio to 2
+    digits, the true pose's band, and up to three drivers with the component's prefix dropped and the sign
+    shown; a cell moved by nothing gets a dash."""
+    band = {"p5": 0.00123456, "p50": 0.0045, "p95": 0.0161}
+    cells = [{"scenario": "s1_nominal", "law": "PD", "dof": "z", "tank": 0.0151, "measured": band,
+              "true": {"p5": 0.01, "p50": 0.02, "p95": 0.03}, "inside": True, "ratio": 0.298,
+              "drivers": [("plant.trim.B", -0.91234), ("sensors.depth.sigma", 0.5), ("plant.a.b", 0.4),
+                          ("plant.c", 0.3)]},
+             {"scenario": "s2_parametric", "law": "RPD", "dof": "psi", "tank": 0.0479,
+              "measured": {"p5": 1.0, "p50": 2.0, "p95": 3.0}, "true": {"p5": 0.5, "p50": 0.75, "p95": 1.0},
+              "inside": False, "ratio": 41.7536, "drivers": []}]
+    assert _cell_lines({"_cells": cells}) == [
+        "| scenario | law | DOF | tank | ours, measured: median [5 %, 95 %] | inside | median / tank | "
+        "ours, true pose: median [5 %, 95 %] | what moves it (Spearman rho over the draws) |",
+        "|---|---|---|---|---|---|---|---|---|",
+        "| s1_nominal | PD | z | 0.0151 | 0.0045 [0.0012, 0.0161] | yes | 0.30 | 0.0200 [0.0100, 0.0300] | "
+        "trim.B -0.91, depth.sigma +0.50, a.b +0.40 |",
+        "| s2_parametric | RPD | psi | 0.048 | 2.000 [1.000, 3.000] | **no** | 41.75 | 0.750 [0.500, 1.000] | – |"]
+
+
+def test_a_claims_interval_is_the_percentile_bootstrap_of_the_share_by_the_binomial():
+    """1 draw of 10 holds: p = 0.1. A resample's share is K / 10, K ~ Binomial(10, 0.1). P(K = 0) = 0.349,
+    so the 2.5 % point is 0; P(K <= 2) = 0.930 and P(K <= 3) = 0.987, so the 97.5 % point is 0.3. Over 2,000
+    resamples the 50th-51st and the 1,950th values sit far inside those runs of zeros and of 0.3 (expected counts
+    698 and 1,860 and 1,974, sd 21, 11 and 5), whatever the seed. The basic interval is [-0.1, 0.2], BCa's
+    upper end 0.47 (scipy's default method)."""
+    for seed in (0, 1, 2):
+        assert probability_interval(np.arange(10) == 0, seed=seed) == (0.1, [0.0, 0.3])
+        assert probability_interval(np.arange(10) != 0, seed=seed) == (0.9, [0.7, 1.0])  # the mirror image
+
+
+def test_a_claims_interval_is_scipys_with_the_stated_method_resamples_and_seed():
+    """6 draws of 8 hold. With seed 0 the 2.5 % point falls between two different resample means, so it
+    depends on the resamples themselves: scipy's percentile bootstrap with RESAMPLES (2,000) resamples from
+    default_rng(seed) gives a lower end of 0.497, its default 9,999 resamples 0.375. The same call gives the
+    same interval (an unseeded generator would not), and the seed is the one asked for."""
+    from scipy.stats import bootstrap
+
+    holds = np.arange(8) < 6
+
+    def scipys(seed, resamples=RESAMPLES):
+        ci = bootstrap((holds.astype(float),), np.mean, confidence_level=0.95, n_resamples=resamples,
+                       method="percentile", random_state=np.random.default_rng(seed)).confidence_interval
+        return [float(ci.low), float(ci.high)]
+
+    assert RESAMPLES == 2000
+    p, ci = probability_interval(holds)
+    assert p == 0.75 and ci == scipys(0) and ci[0] == pytest.approx(0.496875) and ci[1] == 1.0
+    assert scipys(0, 9999)[0] == 0.375  # the count matters on this case
+    assert probability_interval(holds) == (p, ci)
+    assert probability_interval(holds, seed=3)[1] == scipys(3) != ci
+    assert probability_interval(holds, level=0.5)[1] == pytest.approx([0.625, 0.875])
 
 
 def test_the_store_hands_back_every_run_in_sample_and_law_order_or_the_first_samples(tmp_path):
