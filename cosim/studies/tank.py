@@ -273,8 +273,8 @@ def summarize_tank(tank: Tank, out: Path, subset=None) -> dict:
         for law, tank_values in laws.items():
             for j, d in enumerate(DOF):
                 ours = result.get(sc, {}).get(law, {})
-                if "rmse_measured" not in ours:
-                    continue
+                if d not in ours.get("rmse_measured", {}) or d not in ours.get("rmse", {}):
+                    continue  # this DOF finite in no draw of the law: no band to set the tank's value against
                 band, true = ours["rmse_measured"][d], ours["rmse"][d]
                 cells.append({"scenario": sc, "law": law, "dof": d, "tank": tank_values[j], "measured": band,
                               "true": true, "inside": band["p5"] <= tank_values[j] <= band["p95"],
