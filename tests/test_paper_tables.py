@@ -142,11 +142,14 @@ def test_an_ordering_holds_when_ours_falls_the_same_side_as_the_papers_and_a_tie
 
 def test_an_ordering_is_strict_on_both_sides_when_the_values_tie():
     """A paper of ties: A = B in the paper and in ours is 'A > B' on both sides (not lower), and holds;
-    A below B in ours only fails. '<=' for '<' on either side turns a tie into 'A < B'."""
-    paper = {"s": {"A": (1.0, 2.0), "B": (1.0, 3.0)}}
-    ours = {"s": {"A": {"m": {"z": 5.0, "psi": 1.0}}, "B": {"m": {"z": 5.0, "psi": 1.0}}}}
-    assert _orderings("m", paper, ours, [("A", "B")], ["s"])[-2:] == [
-        "| s | z | A vs B | A > B | A > B | holds |", "| s | psi | A vs B | A < B | A > B | **fails** |"]
+    A below B in ours only fails. '<=' for '<' on either side turns a tie into 'A < B'. A scenario the paper
+    lacks gives no line, and a DOF missing from ours (t's depth) leaves the next DOF's line."""
+    paper = {"s": {"A": (1.0, 2.0), "B": (1.0, 3.0)}, "t": {"A": (1.0, 1.0), "B": (2.0, 2.0)}}
+    ours = {sc: {"A": {"m": {"z": 5.0, "psi": 1.0}}, "B": {"m": {"z": 5.0, "psi": 1.0}}} for sc in ("s", "u")}
+    ours["t"] = {"A": {"m": {"psi": 1.0}}, "B": {"m": {"z": 1.0, "psi": 2.0}}}
+    assert _orderings("m", paper, ours, [("A", "B")], ["s", "u", "t"])[5:] == [
+        "| s | z | A vs B | A > B | A > B | holds |", "| s | psi | A vs B | A < B | A > B | **fails** |",
+        "| t | psi | A vs B | A < B | A < B | holds |"]
 
 
 def test_table_5_shows_the_noisy_and_quiet_runs_with_the_longest_convergence_after_an_event_in_brackets():

@@ -4,6 +4,8 @@ file. ``tests/test_realtime.py`` runs the same clock on the wall clock, with the
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
@@ -155,6 +157,27 @@ def test_no_step_closed_gives_zeros_and_a_clock_that_never_ticked_has_no_wall(fa
     summary = clock.summary()
     assert summary["steps"] == 0 and summary["drift_s"] == 0.0 and summary["wall_s"] == 0.0
     assert summary["lateness_s"] == {"p50": 0.0, "p99": 0.0, "max": 0.0} and summary["overruns"] == 0
+
+
+def test_the_summary_gives_the_spin_bound_and_the_scheduling_the_loop_ran_under(monkeypatch):
+    """The spin margin asked for (0.5 ms), or 2 % of a period that would make it longer (1 ms: 0.02 ms), in
+    seconds; the scheduling is None outside running() and, inside, the record of the request the clock was
+    made with."""
+    asked, record = object(), {"refused": [], "policy": "by hand"}
+    seen = []
+
+    @contextmanager
+    def realtime_scheduling(request):
+        seen.append(request)
+        yield record
+
+    monkeypatch.setattr(clock_module, "realtime_scheduling", realtime_scheduling)
+    clock = RealTimeClock(0.05, spin=0.0005, scheduling=asked)
+    assert clock.summary()["spin_s"] == 0.0005 and clock.summary()["scheduling"] is None
+    assert RealTimeClock(0.001, spin=0.0005).summary()["spin_s"] == 0.00002
+    with clock.running() as got:
+        assert got is record
+    assert seen == [asked] and clock.summary()["scheduling"] is record
 
 
 @pytest.mark.parametrize("make, message", [

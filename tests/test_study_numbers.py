@@ -291,6 +291,7 @@ def test_a_rank_correlation_of_exactly_the_bound_is_a_driver_either_sign():
     ranks = {"up": [1, 3, 5, 4, 2], "down": [2, 4, 5, 3, 1]}
     draws = {s: {name: float(r[s]) for name, r in ranks.items()} for s in range(5)}
     assert drivers(metric, draws) == [("up", 0.3), ("down", -0.3)]  # equal |rho|: the parameters' order
+    assert drivers({}, {}) == []  # a cell with no draws has nothing that moves it
 
 
 def test_the_factor_of_3_count_takes_both_ends_and_nothing_beyond():
