@@ -201,16 +201,17 @@ def test_the_winners_are_the_lowest_measured_medians(tmp_path):
 def test_a_law_whose_depth_is_finite_in_no_draw_still_gets_its_yaw_cell_and_winner(tmp_path):
     """BS's measured depth RMSE is NaN in both draws, its yaw 0.5 deg against RBS's 0.4. The report leaves
     out BS's depth cell and the depth comparison, and keeps the rest: BS's yaw cell, and RBS the lowest in
-    yaw. (The cells read the depth band of every law that had any band, so the summary failed on a
+    yaw. PD's true pose is NaN throughout: its measured cells have no true band beside them and are left
+    out too. (The cells read the depth band of every law that had any band, so the summary failed on a
     KeyError; a comparison skipped with break for continue loses the yaw winner too.)"""
-    tank = Tank("hand", {"s1_nominal": ["BS", "RBS"]},
+    tank = Tank("hand", {"s1_nominal": ["PD", "BS", "RBS"]},
                 [Uncertain("plant.trim.B", "uniform", low=-2.0, high=2.0, source="by hand")])
     with Store(tmp_path / "s1_nominal", identity={"name": "hand_s1_nominal"}) as store:
         store.set_meta("samples", 2)
         for s in range(2):
-            for law, z, psi in (("BS", NAN, 0.5), ("RBS", 0.01, 0.4)):
+            for law, z, psi, true in (("PD", 0.01, 0.1, NAN), ("BS", NAN, 0.5, 1.0), ("RBS", 0.01, 0.4, 1.0)):
                 store.add({"sample": s, "law": law, "status": "ok", "error": "", "plant.trim.B": float(s),
-                           "rmse_measured.z": z, "rmse_measured.psi": psi, "rmse.z": 0.02, "rmse.psi": 1.0})
+                           "rmse_measured.z": z, "rmse_measured.psi": psi, "rmse.z": true, "rmse.psi": true})
     summary = summarize_tank(tank, tmp_path)
     assert [(c["law"], c["dof"]) for c in summary["_cells"]] == [("BS", "psi"), ("RBS", "z"), ("RBS", "psi")]
     assert summary["_winners"] == [{"scenario": "s1_nominal", "dof": "psi", "laws": ["BS", "RBS"], "paper": "BS",
