@@ -75,6 +75,12 @@ METRICS = {"rmse": rmse, "rmse_measured": partial(rmse, pose="y"), "emax": max_e
            "chatter": chatter,
            **{f"d_{key}": partial(_observer, key=key) for key in ("converge", "rms", "max", "outside")}}
 METRIC_KINDS = tuple(METRICS)
+OBSERVER_KINDS = tuple(k for k in METRICS if k.startswith("d_"))  # need the observer's truth (cosim/observer.py)
+
+
+def needs_observer_truth(metrics) -> bool:
+    """Whether any of these metric names reads the observer.* columns that cosim.observer.analyse adds."""
+    return any(str(m).partition(".")[0] in OBSERVER_KINDS for m in metrics)
 UNITS = {"rmse": ("m", "deg"), "rmse_measured": ("m", "deg"), "emax": ("m", "deg"), "int": ("N s", "N m s"),
          "chatter": ("N", "N m"),
          "d_converge": ("s", "s"),

@@ -270,3 +270,23 @@ def test_a_killed_worker_loses_no_row(fmu_dir, tmp_path):
     assert sorted((int(r["sample"]), r["law"]) for r in table) == [(i, law) for i in range(16) for law in ("PD", "RPD")]
     print(f"after killing a worker: {sum(r['status'] == 'ok' for r in table)} ok, "
           f"{[r['error'][:80] for r in table if r['status'] != 'ok']}")
+
+
+def test_the_observer_truth_is_computed_for_the_observer_metrics_only(fmu_dir, monkeypatch):
+    """analyse() (the true disturbance, replayed through the nominal model) costs more than a compiled run's
+    steps, and only the d_* metrics read what it adds: it runs for those, and the other metrics are the same
+    numbers either way."""
+    from cosim import observer
+    from cosim.scenario import dump_scenario, load_scenario
+    from cosim.studies.campaign import run_one
+
+    calls = []
+    real = observer.analyse
+    monkeypatch.setattr(observer, "analyse", lambda data, system: calls.append(1) or real(data, system))
+    fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+    text = dump_scenario(load_scenario("s2_parametric"))
+    plain = run_one(fmus, text, 5.0, "RPD", 0, {}, ["rmse.z", "int.psi"])
+    assert plain["status"] == "ok" and calls == []
+    both = run_one(fmus, text, 5.0, "RPD", 0, {}, ["rmse.z", "int.psi", "d_rms.z"])
+    assert both["status"] == "ok" and calls == [1] and np.isfinite(both["d_rms.z"])
+    assert (both["rmse.z"], both["int.psi"]) == (plain["rmse.z"], plain["int.psi"])

@@ -37,7 +37,7 @@ import numpy as np
 from controller.laws import LAWS
 
 from ..errors import CosimWarning
-from ..metrics import METRIC_KINDS, compute_metric
+from ..metrics import METRIC_KINDS, compute_metric, needs_observer_truth
 from ..scenario import (
     COMPONENTS,
     DOFS,
@@ -374,7 +374,8 @@ def run_one(fmus: dict[str, bytes], scenario_text: str, stop_time: float, law: s
             row.update(load_s=round(timings.get("load", math.nan), 4),
                        loop_s=round(timings.get("loop", math.nan), 4))
             if len(result.data) > 1:
-                data = analyse(result.data, system)
+                # the observer's truth costs more than a compiled run's steps: computed only for its metrics
+                data = analyse(result.data, system) if needs_observer_truth(metrics) else result.data
                 for m in metrics:
                     row[m] = compute_metric(data, m)
         except (CosimError, ValueError, OSError) as err:
