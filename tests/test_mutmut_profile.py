@@ -6,8 +6,6 @@ import sys
 
 import pytest
 
-from tests import mutmut_profile
-
 
 def test_a_profile_is_laid_over_the_table_and_pytest_imports_the_tests_from_the_mutants_folder(monkeypatch):
     """mutmut copies the tests into the profile's mutants folder and runs them there. Left in sys.modules, the
@@ -15,6 +13,7 @@ def test_a_profile_is_laid_over_the_table_and_pytest_imports_the_tests_from_the_
     this checkout instead: a test edited during a run changed that run's verdicts."""
     configuration = pytest.importorskip("mutmut.configuration")
     mutmut_main = pytest.importorskip("mutmut.__main__")
+    from tests import mutmut_profile  # imports mutmut, so only where it is installed
     seen = {}
 
     def cli():
