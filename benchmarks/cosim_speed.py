@@ -417,11 +417,18 @@ def main() -> None:
     if args.one:
         one_run(*args.one)
         return
-    install_kernels()  # the direct loop runs the models from the source tree: their kernels beside them
-    scenario = load_scenario("s1_nominal")
-    with tempfile.TemporaryDirectory() as tmp:
-        ssd = write_system(build_system(scenario, "RPD", ensure_fmus(fmi=args.fmi)), Path(tmp) / "SystemStructure.ssd")
-        m = {mode: measure(ssd, args.fmi, args.repeat, mode) for mode in MODES}
+    # the direct loop runs the models from the source tree, so their kernels go beside them for the run, and
+    # away after it: nothing checks an installed kernel against later edits of the models it was made from
+    kernels = install_kernels()
+    try:
+        scenario = load_scenario("s1_nominal")
+        with tempfile.TemporaryDirectory() as tmp:
+            ssd = write_system(build_system(scenario, "RPD", ensure_fmus(fmi=args.fmi)),
+                               Path(tmp) / "SystemStructure.ssd")
+            m = {mode: measure(ssd, args.fmi, args.repeat, mode) for mode in MODES}
+    finally:
+        for path in kernels:
+            path.unlink(missing_ok=True)
     os.environ.pop(PURE_PYTHON)
     c, i = m["compiled"], m["interpreted"]
     assert c["z"] == i["z"], "compiled and interpreted models must give the same numbers"
