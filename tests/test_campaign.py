@@ -290,3 +290,15 @@ def test_the_observer_truth_is_computed_for_the_observer_metrics_only(fmu_dir, m
     both = run_one(fmus, text, 5.0, "RPD", 0, {}, ["rmse.z", "int.psi", "d_rms.z"])
     assert both["status"] == "ok" and calls == [1] and np.isfinite(both["d_rms.z"])
     assert (both["rmse.z"], both["int.psi"]) == (plain["rmse.z"], plain["int.psi"])
+
+
+def test_the_pools_workers_run_without_the_sampling_profiler(fmu_dir):
+    """Dask's worker profiler interrupts a task every 10 ms to walk its Python stack: a campaign's runs are CPU
+    work from start to end, so the pool's workers start with it off."""
+    import dask
+
+    from cosim.studies.campaign import Pool
+
+    with Pool(fmu_dir, workers=1) as pool:
+        seen = pool.client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+    assert list(seen.values()) == [False]

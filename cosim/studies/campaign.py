@@ -486,8 +486,10 @@ class Pool:
         import dask
         from distributed import Client, LocalCluster
 
+        # the worker's sampling profiler interrupts a run every 10 ms to walk its Python stack: off
         self._config = dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                                        "distributed.worker.daemon": False})
+                                        "distributed.worker.daemon": False,
+                                        "distributed.worker.profile.enabled": False})
         self._config.__enter__()
         if self.scheduler:
             try:
