@@ -323,8 +323,10 @@ def infer(inference: Inference, out: Path) -> dict:
         if held.get("key") == key:
             return held
     surrogate = fit_surrogate(features(inference.prior, u), y, inference.check, inference.seed)
-    points = qmc.Sobol(len(inference.prior), scramble=True, seed=inference.seed + 1).random(
-        inference.surrogate_draws)
+    with warnings.catch_warnings():  # balance needs a power of 2; the file's count is what it asks for
+        warnings.simplefilter("ignore", UserWarning)
+        points = qmc.Sobol(len(inference.prior), scramble=True, seed=inference.seed + 1).random(
+            inference.surrogate_draws)
     predicted = surrogate.predict(features(inference.prior, points))
     tolerance, w, ess = schedule(predicted, observed(cells), surrogate.error, inference.tolerances,
                                  inference.ess_min)
