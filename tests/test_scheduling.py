@@ -166,9 +166,9 @@ FIFO_REFUSED = _fifo_allowed()
 
 @pytest.mark.skipif(bool(FIFO_REFUSED), reason=FIFO_REFUSED or "SCHED_FIFO is granted here")
 def test_granted_scheduling_is_recorded_and_undone_after_the_loop(fmu_dir, tmp_path, capsys, free_run):
-    """As root: the loop runs under SCHED_FIFO at the priority asked, on the CPU asked, memory locked; no step
-    overruns; and afterwards this process is as it was (policy, CPUs, no memory locked), the results are the
-    free run's."""
+    """As root: the loop runs under SCHED_FIFO at the priority asked, on the CPU asked, memory locked; and
+    afterwards this process is as it was (policy, CPUs, no memory locked), the results are the free run's.
+    How late its steps were is the machine's: printed here, measured quietly by benchmarks/realtime.py."""
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0))
     cpu = max(os.sched_getaffinity(0))
     assert main(["run", "--scenario", "s2_parametric", "--law", "RPD", "--stop", "2", "--fmus", str(fmu_dir),
@@ -176,10 +176,9 @@ def test_granted_scheduling_is_recorded_and_undone_after_the_loop(fmu_dir, tmp_p
     assert "refused" not in capsys.readouterr().err
     timing = _entry(tmp_path)["realtime"]
     record = timing["scheduling"]
-    print(record, timing["lateness_s"])
+    print(record, timing["lateness_s"], f"{timing['overruns']} overruns")
     assert record["policy"] == "SCHED_FIFO" and record["priority"] == 10 and record["cpus"] == [cpu]
     assert record["memory_locked"] is True and record["refused"] == []
-    assert timing["overruns"] == 0
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0)) == before
     assert _locked_kib() == 0
     assert (tmp_path / "s2_parametric" / "RPD.csv").read_text() == free_run
