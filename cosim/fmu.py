@@ -7,11 +7,12 @@ Float64 and Int32 are spoken of as FMI 2.0's Real and Integer (:func:`kind`).
 
 from __future__ import annotations
 
-import atexit
 import hashlib
 import os
+import pickle
 import shutil
 import tempfile
+import time
 import zipfile
 from ctypes import PYFUNCTYPE, byref, c_void_p, cast
 from dataclasses import dataclass
@@ -72,11 +73,22 @@ _APIS = {
               "FMUState", "deserializeFMUState"),
 }
 
-# One extraction and one parsed model description per FMU file and process, shared by its instances
-# (the folder removed at exit): a campaign worker instantiates the same four FMUs hundreds of times, and
-# parsing their descriptions was a third of the time it took (26 of 73 ms per run).
-_EXTRACTED: dict[tuple, str] = {}
+# An FMU is extracted once per content on this machine, and its description parsed once per content and
+# fmpy version, not once per process: a fresh process then loads the four FMUs without unzipping them or
+# parsing their descriptions (about 70 and 75 ms of its 310). In a process, one entry per FMU file is looked
+# up once, so a campaign worker that instantiates the same four FMUs hundreds of times hashes them once.
+_EXTRACTED: dict[tuple, Path] = {}
 _DESCRIPTIONS: dict[tuple, object] = {}
+CACHE_ENV = "AUV_COSIM_CACHE"
+KEEP = 64  # extracted FMUs kept in the cache; older ones go once they have been unused for IDLE_S
+IDLE_S = 3600.0  # an entry this recently used may be open in another process and is never removed
+
+
+def cache_folder() -> Path:
+    """Where extracted FMUs are kept: ``$AUV_COSIM_CACHE``, else ``fmus`` in the user's cache folder."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "auv-cosim" / "fmus"
 
 
 def file_key(path: Path) -> tuple:
@@ -85,12 +97,32 @@ def file_key(path: Path) -> tuple:
     return str(path.resolve()), stat.st_mtime_ns, stat.st_size
 
 
-def _unzip(path: Path) -> str:
-    """The folder the FMU is extracted to: what a host runs, its description, resources and this platform's
-    binaries (not the documentation or other platforms' binaries)."""
+def _unzip(path: Path) -> Path:
+    """The folder holding what a host runs of the FMU: its description, resources and this platform's
+    binaries (not the documentation or other platforms' binaries), named by the SHA-256 of the file, so an
+    FMU rebuilt or edited is another entry. An entry appears by one rename once whole: a process that dies
+    while extracting leaves only its staging folder, and two that extract the same FMU keep the first."""
     key = file_key(path)
     if key not in _EXTRACTED:
-        _EXTRACTED[key] = extract(str(path), include=_needed_at_run_time)
+        root = cache_folder()
+        folder = root / hashlib.sha256(path.read_bytes()).hexdigest()[:32]
+        if not folder.is_dir():
+            root.mkdir(parents=True, exist_ok=True)
+            staging = tempfile.mkdtemp(prefix=".extracting-", dir=root)
+            try:
+                extract(str(path), unzipdir=staging, include=_needed_at_run_time)
+            except BaseException:
+                shutil.rmtree(staging, ignore_errors=True)
+                raise
+            try:
+                os.rename(staging, folder)
+            except OSError:
+                shutil.rmtree(staging, ignore_errors=True)
+                if not folder.is_dir():
+                    raise  # else another process published the same content first
+            _prune(root)
+        _EXTRACTED[key] = folder
+    os.utime(_EXTRACTED[key])  # its last use, which keeps it from pruning
     return _EXTRACTED[key]
 
 
@@ -99,19 +131,36 @@ def _needed_at_run_time(name: str) -> bool:
         ("resources/", f"binaries/{fmpy.platform}/", f"binaries/{fmpy.platform_tuple}/"))
 
 
+def _prune(root: Path) -> None:
+    """Remove the entries (and staging folders) beyond the KEEP most recently used, once unused for IDLE_S."""
+    entries = []
+    for entry in root.iterdir():
+        try:
+            entries.append((entry.stat().st_mtime, entry))
+        except FileNotFoundError:  # removed meanwhile by another process
+            pass
+    entries.sort(reverse=True)
+    now = time.time()
+    for used, entry in entries[KEEP:]:
+        if now - used > IDLE_S:
+            shutil.rmtree(entry, ignore_errors=True)
+
+
 def _description(path: Path):
     """The FMU's parsed model description (read-only for its users), not checked against the FMI schema:
     ``auv-cosim validate`` does that (it was half of parsing the four descriptions in a fresh process)."""
     key = file_key(path)
     if key not in _DESCRIPTIONS:
-        _DESCRIPTIONS[key] = read_model_description(str(path), validate=False)
+        folder = _unzip(path)
+        parsed = folder / f"modelDescription.fmpy-{fmpy.__version__}.pickle"
+        try:
+            _DESCRIPTIONS[key] = pickle.loads(parsed.read_bytes())
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):  # not yet parsed here
+            _DESCRIPTIONS[key] = read_model_description(str(folder / "modelDescription.xml"), validate=False)
+            staged = parsed.with_name(f".{parsed.name}.{os.getpid()}")
+            staged.write_bytes(pickle.dumps(_DESCRIPTIONS[key], protocol=pickle.HIGHEST_PROTOCOL))
+            staged.replace(parsed)  # atomic: another process may write the same file
     return _DESCRIPTIONS[key]
-
-
-@atexit.register
-def _remove_extracted() -> None:
-    for folder in _EXTRACTED.values():
-        shutil.rmtree(folder, ignore_errors=True)
 
 
 def materialize(fmus: dict[str, bytes]) -> Path:
@@ -160,7 +209,7 @@ class FmuInstance:
             raise FmuError(f"{name}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
                            f"(fmiVersion {self.md.fmiVersion})")
         self._api = _APIS[self.fmi]
-        self._dir = _unzip(self.path)
+        self._dir = str(_unzip(self.path))
         self._alive = False
         try:
             if self.fmi == "2":

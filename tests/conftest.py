@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmu import FmuInstance
+from cosim.fmu import CACHE_ENV, FmuInstance
 from fmus.build import build
 
 # An FMU's bundle is a package of its own (auvplant_49db35e6ca7b.plant.auv ...). Under mutmut, the
@@ -75,6 +75,19 @@ def _mutation_build() -> Path:
         except OSError:  # another mutant's run got there first
             shutil.rmtree(staged, ignore_errors=True)
     return folder
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fmu_cache(tmp_path_factory):
+    """The session's own cache of extracted FMUs (its subprocesses inherit it), not the user's."""
+    folder = tmp_path_factory.mktemp("fmu-cache")
+    before = os.environ.get(CACHE_ENV)
+    os.environ[CACHE_ENV] = str(folder)
+    yield folder
+    if before is None:
+        os.environ.pop(CACHE_ENV)
+    else:
+        os.environ[CACHE_ENV] = before
 
 
 @pytest.fixture(scope="session")

@@ -84,7 +84,9 @@ def test_without_the_shim_creating_the_instance_the_values_are_python_s_own(fmus
 
 
 def test_an_instance_leaves_its_fmu_s_binary_to_the_host_to_unload(fmus, tmp_path):
-    own = shutil.copy(fmus["Disturbance"], tmp_path / "Disturbance.fmu")  # no other instance keeps its binary
+    own = shutil.copy(fmus["Disturbance"], tmp_path / "Disturbance.fmu")
+    with zipfile.ZipFile(own, "a") as z:  # content of its own, so extracted apart: no other instance keeps its binary
+        z.writestr("documentation/own.txt", str(tmp_path))
     with FmuInstance(own, "unloaded") as inst:
         inst.do_step(0.05)
         shim = next(Path(inst._dir).rglob("Disturbance.so"))
