@@ -15,7 +15,8 @@ the ctypes call into the loader shim, the shim's own work behind it (its copy fr
 with the model for a get or set, its call into the model's Python for a doStep: what pythonfmu's binary
 did before), our shell's entry point, the model step's
 copies of its inputs and outputs, the model); the time to load and instantiate the FMUs; ours against
-libcosim with loading included, each run in a fresh process (FMI 2.0); and the cost of one plant RHS
+libcosim with loading included, each run in a fresh process (FMI 2.0; ours with its cache of extracted FMUs
+warm and empty); and the cost of one plant RHS
 evaluation, one plant step and one controller sample outside any FMU.
 """
 
@@ -40,7 +41,7 @@ from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
 from controller.laws import Controller
 from cosim.api import ensure_fmus
-from cosim.fmu import FmuInstance
+from cosim.fmu import CACHE_ENV, FmuInstance
 from cosim.libcosim import run_with_libcosim
 from cosim.master import run_system
 from cosim.scenario import build_system, load_scenario, write_system
@@ -317,14 +318,18 @@ def print_profile(profile: dict) -> None:
 def fresh_runs(ssd: Path, repeat: int) -> dict[str, list[dict]]:
     """``load`` and ``loop`` seconds of our master and of libcosim on ``ssd``, each run in a fresh process (this
     script with ``--one``, with this process's AUV_COSIM_PURE_PYTHON), alternately: what a run pays that nothing
-    before it in its process has loaded."""
-    runs: dict[str, list[dict]] = {"ours": [], "libcosim": []}
+    before it in its process has loaded. Ours twice: with the machine's cache of extracted FMUs (cosim/fmu.py)
+    as any run after the first finds it, and with an empty one, as the first run of these FMUs on a machine
+    (libcosim extracts every time)."""
+    runs: dict[str, list[dict]] = {"ours": [], "ours, cache empty": [], "libcosim": []}
     for _ in range(repeat):
         for engine in runs:
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            done = subprocess.run([sys.executable, __file__, "--one", engine, str(ssd)], capture_output=True,
-                                  text=True, check=True, env=dict(os.environ))
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            with tempfile.TemporaryDirectory() as empty:
+                env = {**os.environ, CACHE_ENV: empty} if engine == "ours, cache empty" else dict(os.environ)
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                done = subprocess.run([sys.executable, __file__, "--one", engine.split(",")[0], str(ssd)],
+                                      capture_output=True, text=True, check=True, env=env)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
             runs[engine].append({**json.loads(done.stdout.splitlines()[-1]),  # the process's CPU, start to exit
                                  "cpu": after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime})
     return runs
@@ -454,12 +459,16 @@ def main() -> None:
             x["total"] = {e: [t["load"] + t["loop"] for t in runs] for e, runs in x["fresh"].items()}
         row("fresh process, ours: load + loop (best)", [min(x["total"]["ours"]) for x in (c, i)])
         row("fresh process, libcosim: load + loop (best)", [min(x["total"]["libcosim"]) for x in (c, i)])
-        row("ours / libcosim with loading (best of each, alternated)",
-            [min(x["total"]["ours"]) / min(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
-        row("ours / libcosim with loading (medians)",
-            [median(x["total"]["ours"]) / median(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
-        row("fresh load of the four FMUs, ours (median)",
-            [median([t["load"] for t in x["fresh"]["ours"]]) for x in (c, i)])
+        for ours in ("ours", "ours, cache empty"):
+            row(f"{ours} / libcosim with loading (best of each, alternated)",
+                [min(x["total"][ours]) / min(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
+            row(f"{ours} / libcosim with loading (medians)",
+                [median(x["total"][ours]) / median(x["total"]["libcosim"]) for x in (c, i)], "{:.2f}", False)
+        for ours in ("ours", "ours, cache empty"):
+            row(f"fresh load of the four FMUs, {ours} (median)",
+                [median([t["load"] for t in x["fresh"][ours]]) for x in (c, i)])
+        row("fresh load of the four FMUs, libcosim (median)",
+            [median([t["load"] for t in x["fresh"]["libcosim"]]) for x in (c, i)])
         row("fresh load of the four FMUs and the first step, ours, CPU (best)",
             [min(t["load cpu"] for t in x["fresh"]["ours"]) for x in (c, i)])
     row("load and instantiate the four FMUs, in a warm process", [median(x["load"]) for x in (c, i)])
