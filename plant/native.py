@@ -37,15 +37,14 @@ def load(folder: str | Path, kernel: str) -> tuple[ctypes.CDLL | None, str]:
         return None, f"{PURE_PYTHON}={os.environ[PURE_PYTHON]} asks for the interpreted models"
     path = Path(folder) / library_name(kernel)
     if path not in _loaded:
-        if not path.is_file():
-            _loaded[path] = None, f"no compiled {kernel} kernel {path.name} (built without a C compiler, or " \
-                                  "for another platform): the interpreted models run instead, with the same numbers"
-        else:
-            try:
-                _loaded[path] = ctypes.CDLL(str(path)), ""
-            except OSError as err:
-                _loaded[path] = None, f"the compiled {kernel} kernel {path.name} does not load ({err}): the " \
-                                      "interpreted models run instead, with the same numbers"
+        if not path.is_file():  # not remembered: a kernel installed later in the process is found then
+            return None, f"no compiled {kernel} kernel {path.name} (built without a C compiler, or for another " \
+                         "platform): the interpreted models run instead, with the same numbers"
+        try:
+            _loaded[path] = ctypes.CDLL(str(path)), ""
+        except OSError as err:
+            _loaded[path] = None, f"the compiled {kernel} kernel {path.name} does not load ({err}): the " \
+                                  "interpreted models run instead, with the same numbers"
     return _loaded[path]
 
 

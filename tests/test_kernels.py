@@ -225,6 +225,17 @@ def test_the_environment_variable_forces_the_interpreter_with_one_notice_per_mod
     assert Controller()._kernel is not None
 
 
+def test_a_kernel_installed_after_a_model_went_without_is_loaded_by_the_next(kernels, tmp_path, monkeypatch):
+    """A missing kernel is not remembered: a process whose first controller ran interpreted (the FMU's module
+    makes one at import) loads a kernel installed afterwards, as the benchmarks' direct loop does."""
+    monkeypatch.delenv(native.PURE_PYTHON, raising=False)
+    library, why = native.load(tmp_path, "controller")
+    assert library is None and "no compiled controller kernel" in why
+    shutil.copy(kernels / native.library_name("controller"), tmp_path)
+    library, why = native.load(tmp_path, "controller")
+    assert library is not None and why == ""
+
+
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_every_scenario_and_law_gives_the_same_columns_compiled_and_interpreted(fmus, fmus3, tmp_path, monkeypatch,
                                                                                fmi):
