@@ -60,7 +60,13 @@ class Reference:
         if unknown:
             raise ValueError(f"unknown DOF {sorted(unknown)} in waypoints; DOF are {DOFS}")
         self.profiles = [WaypointProfile(waypoints.get(d, [(0.0, 0.0)]), d) for d in DOFS]
+        # a DOF of one waypoint is held all along: its value is taken once, and only the others are evaluated
+        self._held = [p.p[0] for p in self.profiles]
+        self._moving = [(i, p) for i, p in enumerate(self.profiles) if len(p.t) > 1]
 
     def __call__(self, t: float) -> tuple[list, list, list]:
         """eta_d, eta_d_dot, eta_d_ddot at time t (six floats each)."""
-        return tuple(map(list, zip(*(p(t) for p in self.profiles))))
+        eta_d, eta_d_dot, eta_d_ddot = list(self._held), [0.0] * 6, [0.0] * 6
+        for i, profile in self._moving:
+            eta_d[i], eta_d_dot[i], eta_d_ddot[i] = profile(t)
+        return eta_d, eta_d_dot, eta_d_ddot

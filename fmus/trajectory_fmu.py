@@ -8,7 +8,7 @@ from fmus.table import TableSlave, Variable, vector
 SLOTS = 8  # waypoints per DOF
 POSE_UNITS = dict(zip(DOFS, ["m"] * 3 + ["rad"] * 3))
 OUT = {"eta_d": "", "eta_d_dot": "/s", "eta_d_ddot": "/s2"}
-OUT_NAMES = [[f"{key}.{d}" for d in DOFS] for key in OUT]
+OUTPUTS = tuple(f"{key}.{d}" for key in OUT for d in DOFS)  # one span of the table, written at once
 
 
 def _waypoint_rows():
@@ -64,5 +64,5 @@ held. The outputs at the end of each step are the values at that time.</p>
         self._publish(t + h)
 
     def _publish(self, t):
-        for names, values in zip(OUT_NAMES, self.reference(t)):
-            self.put(names, values)
+        eta_d, eta_d_dot, eta_d_ddot = self.reference(t)
+        self.put(OUTPUTS, eta_d + eta_d_dot + eta_d_ddot)
