@@ -158,7 +158,7 @@ def _description(path: Path):
         except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):  # not yet parsed here
             _DESCRIPTIONS[key] = read_model_description(str(folder / "modelDescription.xml"), validate=False)
             staged = parsed.with_name(f".{parsed.name}.{os.getpid()}")
-            staged.write_bytes(pickle.dumps(_DESCRIPTIONS[key], protocol=pickle.HIGHEST_PROTOCOL))
+            staged.write_bytes(pickle.dumps(_DESCRIPTIONS[key]))
             staged.replace(parsed)  # atomic: another process may write the same file
     return _DESCRIPTIONS[key]
 
@@ -200,6 +200,10 @@ class FmuInstance:
         if not zipfile.is_zipfile(self.path):
             raise FmuError(f"{name}: {self.path} is not an FMU (not a zip archive)")
         try:
+            self._dir = str(_unzip(self.path))
+        except Exception as err:  # a full or read-only cache, a damaged member, a name fmpy refuses
+            raise FmuError(f"{name}: {self.path} could not be extracted into {cache_folder()}: {err}") from None
+        try:
             self.md = _description(self.path)
         except Exception as err:  # fmpy raises what its XML and zip readers raise
             raise FmuError(f"{name}: {self.path} has no readable modelDescription.xml: {err}") from None
@@ -209,7 +213,6 @@ class FmuInstance:
             raise FmuError(f"{name}: {self.path.name} is not an FMI 2.0 or 3.0 co-simulation FMU "
                            f"(fmiVersion {self.md.fmiVersion})")
         self._api = _APIS[self.fmi]
-        self._dir = str(_unzip(self.path))
         self._alive = False
         try:
             if self.fmi == "2":

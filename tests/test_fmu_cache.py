@@ -4,6 +4,7 @@ entry; old entries go, recently used ones stay."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -66,6 +67,17 @@ def test_a_fresh_process_loads_from_the_cache_without_unzipping_or_parsing(fmus,
     assert _entries(cache) == [entry]
 
 
+def test_each_fmu_has_its_entry_named_by_its_sha256_under_a_cache_folder_made_as_needed(fmus, tmp_path,
+                                                                                        monkeypatch):
+    _forget(monkeypatch)
+    deep = tmp_path / "not" / "yet" / "there"
+    monkeypatch.setenv(CACHE_ENV, str(deep))
+    with FmuInstance(fmus["AuvPlant"], "plant") as plant, FmuInstance(fmus["Trajectory"], "trajectory") as ref:
+        assert "eta.z" in plant.variables and "eta_d.z" in ref.variables and "eta.z" not in ref.variables
+    assert _entries(deep) == sorted(hashlib.sha256(fmus[n].read_bytes()).hexdigest()[:32]
+                                    for n in ("AuvPlant", "Trajectory"))
+
+
 def test_processes_of_their_own_share_one_entry(fmus, cache):
     """Two processes, one after the other, as a campaign's workers: the second finds the first's entry."""
     env = {**os.environ, CACHE_ENV: str(cache)}
@@ -102,18 +114,47 @@ def test_an_edited_fmu_is_another_entry_and_a_stale_description_is_parsed_again(
 
 def test_an_extraction_that_fails_leaves_no_entry_and_no_staging(fmus, cache, monkeypatch):
     def half(path, unzipdir, include):
-        (fmu_module.Path(unzipdir) / "modelDescription.xml").write_text("<half")
+        staging = fmu_module.Path(unzipdir)
+        # in the cache (published by a rename within one file system), hidden from a listing of its entries
+        assert staging.parent == cache and staging.name.startswith(".extracting-")
+        (staging / "modelDescription.xml").write_text("<half")
         raise OSError("disk full")
 
     monkeypatch.setattr(fmu_module, "extract", half)
-    with pytest.raises(fmu_module.FmuError, match="disk full"):
+    with pytest.raises(fmu_module.FmuError, match="could not be extracted into .*: disk full"):
         FmuInstance(fmus["AuvPlant"], "plant")
     assert _entries(cache) == []
     monkeypatch.undo()
 
 
+def test_an_entry_published_meanwhile_by_another_process_is_used_and_the_staging_removed(fmus, cache,
+                                                                                          monkeypatch):
+    rename = os.rename
+
+    def beaten(staging, folder):
+        shutil.copytree(staging, folder)  # the other process's entry, whole
+        (fmu_module.Path(folder) / "theirs").touch()
+        rename(staging, folder)  # raises: the folder is there and not empty
+
+    monkeypatch.setattr(fmu_module.os, "rename", beaten)
+    with FmuInstance(fmus["Disturbance"], "disturbance") as pushes:
+        pushes.do_step(0.05)
+    [entry] = _entries(cache)
+    assert (cache / entry / "theirs").exists()
+
+
+def test_a_failed_publication_without_an_entry_is_raised(fmus, cache, monkeypatch):
+    def refused(staging, folder):
+        raise PermissionError("read-only cache")
+
+    monkeypatch.setattr(fmu_module.os, "rename", refused)
+    with pytest.raises(fmu_module.FmuError, match=f"could not be extracted into {cache}: read-only cache"):
+        FmuInstance(fmus["Disturbance"], "disturbance")
+    assert _entries(cache) == []
+
+
 def test_entries_beyond_the_kept_number_go_once_unused_for_an_hour(fmus, cache, monkeypatch):
-    monkeypatch.setattr(fmu_module, "KEEP", 2)
+    monkeypatch.setattr(fmu_module, "KEEP", 1)
     cache.mkdir()
     now = time.time()
     for name, idle in [("old1", 7200), ("old2", 7300), ("recent", 600), (".extracting-dead", 9000)]:
@@ -121,7 +162,7 @@ def test_entries_beyond_the_kept_number_go_once_unused_for_an_hour(fmus, cache, 
         os.utime(cache / name, (now - idle, now - idle))
     with FmuInstance(fmus["Trajectory"], "trajectory"):
         pass
-    # kept: the new entry and the most recent; beyond KEEP, 'recent' is within the hour and stays
+    # kept: the new entry (the one most recently used) and, beyond KEEP, 'recent': used within the hour
     kept = _entries(cache)
     assert "recent" in kept and "old1" not in kept and "old2" not in kept and ".extracting-dead" not in kept
     assert len(kept) == 2
@@ -129,6 +170,9 @@ def test_entries_beyond_the_kept_number_go_once_unused_for_an_hour(fmus, cache, 
 
 def test_the_cache_is_the_users_unless_told(monkeypatch, tmp_path):
     monkeypatch.delenv(CACHE_ENV, raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache_folder() == tmp_path / "home" / ".cache" / "auv-cosim" / "fmus"
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert cache_folder() == tmp_path / "auv-cosim" / "fmus"
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "elsewhere"))
