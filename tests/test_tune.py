@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import signal
 import sqlite3
 import subprocess
@@ -125,3 +126,49 @@ def test_a_bad_tuning_file_is_exit_2_naming_the_field(fmu_dir, tmp_path, edit, n
     res = cli("tune", files(tmp_path, text), "--serial", "--out", tmp_path / "out", "--fmus", fmu_dir)
     print(res.stderr.strip())
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr
+
+
+class _SmoothPool:
+    """A pool whose runs are a smooth function of the gains and the draw: a stand-in for the FMUs, so the search
+    alone is under test. It keeps the size of every batch it was given."""
+
+    def __init__(self):
+        self.batches = []
+
+    def run(self, args, record):
+        self.batches.append(len(args))
+        for _, _, law, sample, values, _ in args:
+            k2, kp = values["controller.K2.z"], values["controller.Kp.z"]
+            record({"sample": sample, "law": law, "status": "ok", **values,
+                    "rmse.z": (math.log(k2) - 1.0) ** 2 + 1e-3 * sample + 1.0 / kp,
+                    "chatter.z": k2 * (1 + 0.1 * sample) + kp / 100.0})
+
+
+def test_a_generation_asked_at_once_gives_the_trials_of_asking_one_by_one(fmu_dir, tmp_path):
+    """NSGA-II's trials asked a generation at a time and their runs sent to the pool together: the same gains and
+    objective values, trial by trial, as asking and telling one trial at a time; over two generations."""
+    import optuna
+
+    from cosim.studies.tune import aggregate, load_tuning, run_tuning
+
+    tuning = load_tuning(files(tmp_path, TUNE.replace("trials = 3", "trials = 60")))
+    pool = _SmoothPool()
+    run_tuning(tuning, tmp_path / "out", fmu_dir=fmu_dir, progress=False, pool=pool)
+    batched = optuna.load_study(study_name="tiny", storage=f"sqlite:///{tmp_path / 'out' / 'study.db'}").trials
+
+    tune_set, _ = tuning.split()
+    draws = tuning.campaign.draws()
+    one_by_one = optuna.create_study(directions=["minimize"] * 2, sampler=optuna.samplers.NSGAIISampler(seed=4))
+    distributions = {n: optuna.distributions.FloatDistribution(lo, hi, log=True) for n, (lo, hi) in
+                     tuning.gains.items()}
+    for _ in range(60):
+        trial = one_by_one.ask(distributions)
+        rows = []
+        _SmoothPool().run([("", 0.0, "RPD", i, {**draws[i], **{f"controller.{g}": v for g, v in trial.params.items()}},
+                            []) for i in tune_set], rows.append)
+        one_by_one.tell(trial, [aggregate(rows, o) for o in tuning.objectives])
+    assert [t.params for t in batched] == [t.params for t in one_by_one.trials]
+    assert [t.values for t in batched] == [t.values for t in one_by_one.trials]
+    assert [t.system_attrs["NSGAIISampler:generation"] for t in batched] == [0] * 50 + [1] * 10
+    # a generation (50 trials, then the 10 left) at a time, then the defaults and the front on one batch
+    assert pool.batches[:2] == [50 * len(tune_set), 10 * len(tune_set)] and len(pool.batches) == 3

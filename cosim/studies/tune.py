@@ -168,15 +168,36 @@ def check_gains(tuning: Tuning, fmu_dir: Path) -> None:
 
 
 # -- evaluating gain sets -----------------------------------------------------------------------------
-def evaluate(tuning: Tuning, pool: Pool, gains: dict, samples: list[int], draws: list[dict]) -> tuple[list, list]:
-    """Run ``gains`` on ``samples``; returns (objective values, rows)."""
+def evaluate(tuning: Tuning, pool: Pool, sets: list[tuple[dict, list[int]]], draws: list[dict],
+             finished=None) -> list[tuple[list, list]]:
+    """Run each gain set of ``sets`` (gains, samples) on its samples, every run through ``pool`` at once so no
+    worker waits for another set's last run; returns (objective values, rows) per set, and hands each to
+    ``finished(k, values, rows)`` as soon as it and the sets before it are complete. A run two sets share (the
+    same gains on the same draw) runs once: a run is deterministic."""
     text = dump_scenario(tuning.campaign.scenario)
-    values = {f"controller.{k}": v for k, v in gains.items()}
-    args = [(text, float(tuning.campaign.scenario.stop_time), tuning.law, i, {**draws[i], **values},
-             tuning.campaign.metrics) for i in samples]
-    rows: list[dict] = []
-    pool.run(args, rows.append)
-    return [aggregate(rows, o) for o in tuning.objectives], rows
+    stop = float(tuning.campaign.scenario.stop_time)
+    keys = [[(i, tuple(sorted(gains.items()))) for i in samples] for gains, samples in sets]
+    args = {}
+    for i, gains in (k for ks in keys for k in ks):
+        args.setdefault((i, gains), (text, stop, tuning.law, i, {**draws[i], **{f"controller.{g}": v for g, v in
+                                                                                gains}}, tuning.campaign.metrics))
+    runs: dict = {}
+    results: list[tuple[list, list]] = []
+
+    def complete() -> None:
+        while len(results) < len(sets) and all(k in runs for k in keys[len(results)]):
+            rows = [runs[k] for k in keys[len(results)]]
+            results.append(([aggregate(rows, o) for o in tuning.objectives], rows))
+            if finished is not None:
+                finished(len(results) - 1, *results[-1])
+
+    def record(row: dict) -> None:  # a row names its sample and its gains: its key
+        runs[(row["sample"], tuple(sorted((g, row[f"controller.{g}"]) for g in tuning.gains)))] = row
+        complete()
+
+    pool.run(list(args.values()), record)
+    complete()
+    return results
 
 
 def aggregate(rows: list[dict], objective: Objective) -> float:
@@ -256,21 +277,30 @@ def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, sche
     if progress:
         print(f"[tune] {tuning.name}: {done} trials kept in {out / 'study.db'}, {max(0, tuning.trials - done)} to "
               f"run on {len(tune_set)} draws each", file=sys.stderr)
+    # NSGA-II draws a generation's trials from the generations before it alone: they are asked together, their
+    # runs go to the pool at once, and each is told, in order, when its runs are in. The same trials as asking
+    # and telling one by one (the sampler's random stream is drawn in the same order), without the workers
+    # waiting on each trial's last run
+    population = getattr(study.sampler, "population_size", None) or 1
     with nullcontext(pool) if pool is not None else Pool(fmu_dir, workers, scheduler, serial) as pool:
         while done < tuning.trials:
-            trial = study.ask(distributions)
-            values, _ = evaluate(tuning, pool, trial.params, tune_set, draws)
-            study.tell(trial, values)
-            done += 1
-            if progress:
-                shown = ", ".join(f"{o.name} {v:.4g}" for o, v in zip(tuning.objectives, values))
-                print(f"[tune] trial {trial.number} ({done}/{tuning.trials}): {shown}", file=sys.stderr)
+            batch = [study.ask(distributions) for _ in range(min(tuning.trials - done, population - done % population))]
+
+            def tell(k: int, values: list, rows: list, batch=batch) -> None:
+                nonlocal done
+                study.tell(batch[k], values)
+                done += 1
+                if progress:
+                    shown = ", ".join(f"{o.name} {v:.4g}" for o, v in zip(tuning.objectives, values))
+                    print(f"[tune] trial {batch[k].number} ({done}/{tuning.trials}): {shown}", file=sys.stderr)
+
+            evaluate(tuning, pool, [(t.params, tune_set) for t in batch], draws, tell)
         complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         pareto = [complete[i] for i in front([tuple(t.values) for t in complete])]
         defaults = default_gains(tuning, fmu_dir)
-        base_tune, _ = evaluate(tuning, pool, defaults, tune_set, draws)
-        base_held, _ = evaluate(tuning, pool, defaults, held, draws)
-        held_values = [evaluate(tuning, pool, t.params, held, draws)[0] for t in pareto]
+        (base_tune, _), (base_held, _), *on_held = evaluate(
+            tuning, pool, [(defaults, tune_set), (defaults, held)] + [(t.params, held) for t in pareto], draws)
+        held_values = [values for values, _ in on_held]
     return write_outputs(tuning, out, complete, pareto, held_values, defaults, base_tune, base_held)
 
 
