@@ -486,10 +486,16 @@ class Pool:
         import dask
         from distributed import Client, LocalCluster
 
-        # the worker's sampling profiler interrupts a run every 10 ms to walk its Python stack: off
+        # the worker's sampling profiler interrupts a run every 10 ms to walk its Python stack: off. The event
+        # loops' 20-ms tick (it only watches for a blocked loop), the 0.5-s system monitor (the dashboard's, which
+        # is off) and the nanny's 0.1-s memory poll cost 12 % of a core with the pool idle, taken from the runs
+        # on a machine with a core per worker: slowed to 2 %
         self._config = dask.config.set({"distributed.scheduler.allowed-failures": 1,
                                         "distributed.worker.daemon": False,
-                                        "distributed.worker.profile.enabled": False})
+                                        "distributed.worker.profile.enabled": False,
+                                        "distributed.admin.tick.interval": "1s",
+                                        "distributed.admin.system-monitor.interval": "5s",
+                                        "distributed.worker.memory.monitor-interval": "1s"})
         self._config.__enter__()
         if self.scheduler:
             try:
