@@ -159,3 +159,22 @@ def test_the_default_tank_run_is_the_inference_and_fixed_gains_go_with_tank_only
     res = subprocess.run([sys.executable, "-m", "cosim.cli", "paper", "--fixed-gains", "--out", str(tmp_path)],
                          capture_output=True, text=True)
     assert res.returncode == 2 and "--fixed-gains goes with --tank" in res.stderr
+
+
+def test_the_surrogate_fitted_cell_by_cell_on_the_workers_is_the_one_fitted_here(fmus):
+    """The surrogate's cells fitted on the pool's workers (one BLAS thread each) and in this process: the same
+    numbers, so where the fit runs changes nothing in the posterior."""
+    from cosim.studies.campaign import Pool
+    from cosim.studies.inference import fit_surrogate
+
+    rng = np.random.default_rng(3)
+    x = rng.random((40, 5))
+    y = np.column_stack([np.sin(3 * x[:, 0]) + x[:, 1] ** 2, np.log1p(x[:, 2]) - x[:, 3]]) + \
+        0.05 * rng.normal(size=(40, 2))
+    here = fit_surrogate(x, y, 0.2, 7)
+    with Pool(next(iter(fmus.values())).parent, workers=2) as pool:
+        there = fit_surrogate(x, y, 0.2, 7, pool)
+    fresh = rng.random((200, 5))
+    assert np.array_equal(there.predict(fresh), here.predict(fresh))
+    assert np.array_equal(there.error, here.error) and np.array_equal(there.r2, here.r2, equal_nan=True)
+    assert (here.trained, here.checked) == (32, 8) and here.r2.min() > 0.5  # it learnt the cells

@@ -517,6 +517,12 @@ class Pool:
                 self.cluster.close()
             self._config.__exit__(None, None, None)
 
+    def map(self, function, args: list[tuple]) -> list:
+        """``function(*a)`` for each ``a`` of ``args``, on the workers (in this process when serial), in order."""
+        if self.serial:
+            return [function(*a) for a in args]
+        return self.client.gather([self.client.submit(function, *a, pure=False) for a in args])
+
     def run(self, args, record) -> None:
         """Run every task (run_one's arguments but the FMUs) and ``record`` each row as it finishes, once
         the warnings its run issued are issued here."""

@@ -277,38 +277,50 @@ class Surrogate:
     checked: int
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        return np.column_stack([m.predict(x) for m in self.models])
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):  # as fit_cell: the same numbers on any machine
+            return np.column_stack([m.predict(x) for m in self.models])
 
 
-def fit_surrogate(x: np.ndarray, y: np.ndarray, check: float, seed: int) -> Surrogate:
-    """Train on all but the last ``check`` share of the draws, check on those (fresh to the surrogate)."""
+def fit_cell(x: np.ndarray, y: np.ndarray, trained: int, seed: int) -> tuple:
+    """One cell's Gaussian process of log RMSE, trained on the first ``trained`` draws and checked on the rest:
+    (model, RMS error, R^2). On one BLAS thread: the fit is then the same on any machine, in the client or in
+    a worker (the thread count changes the order of a sum, and so the optimiser's path), and a Cholesky of a
+    few hundred rows is faster on one thread than on two, by 80 times when another process holds a core."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+    from threadpoolctl import threadpool_limits
 
+    kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(np.ones(x.shape[1]), (0.05, 100.0)) + \
+        WhiteKernel(0.05, (1e-5, 1.0))
+    gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=0, random_state=seed)
+    with threadpool_limits(1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # a length scale at its bound: an input the cell ignores
+        gp.fit(x[:trained], y[:trained])
+        residual = gp.predict(x[trained:]) - y[trained:]
+    spread = float(np.var(y[trained:]))
+    mse = float(np.mean(residual ** 2))
+    return gp, math.sqrt(mse), 1.0 - mse / spread if spread > 0 else math.nan
+
+
+def fit_surrogate(x: np.ndarray, y: np.ndarray, check: float, seed: int, pool: Pool | None = None) -> Surrogate:
+    """Train on all but the last ``check`` share of the draws, check on those (fresh to the surrogate); one
+    cell a task on ``pool``'s workers when given."""
     n_check = max(1, round(check * len(x)))
     if len(x) - n_check < 2:
         raise CampaignError(f"{len(x)} finished prior draws leave too few to train a surrogate on")
-    train, test = slice(0, len(x) - n_check), slice(len(x) - n_check, None)
-    models, errors, r2 = [], [], []
-    for k in range(y.shape[1]):
-        kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(np.ones(x.shape[1]), (0.05, 100.0)) + \
-            WhiteKernel(0.05, (1e-5, 1.0))
-        gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=0, random_state=seed)
-        with warnings.catch_warnings():  # a length scale at its bound is an input the cell ignores: expected
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gp.fit(x[train], y[train, k])
-        residual = gp.predict(x[test]) - y[test, k]
-        models.append(gp)
-        errors.append(float(np.sqrt(np.mean(residual ** 2))))
-        spread = float(np.var(y[test, k]))
-        r2.append(1.0 - float(np.mean(residual ** 2)) / spread if spread > 0 else math.nan)
-    return Surrogate(models, np.array(errors), np.array(r2), len(x) - n_check, n_check)
+    tasks = [(x, y[:, k], len(x) - n_check, seed) for k in range(y.shape[1])]
+    fits = pool.map(fit_cell, tasks) if pool is not None else [fit_cell(*t) for t in tasks]
+    models, errors, r2 = zip(*fits)
+    return Surrogate(list(models), np.array(errors), np.array(r2), len(x) - n_check, n_check)
 
 
-def infer(inference: Inference, out: Path) -> dict:
+def infer(inference: Inference, out: Path, pool: Pool | None = None) -> dict:
     """Stage 2: the posterior over the prior's unknowns from the baselines' cells (kept in posterior.json, and
-    taken from there while the prior draws and the file are what they were)."""
+    taken from there while the prior draws and the file are what they were); the surrogate's cells are fitted
+    on ``pool``'s workers when given."""
     from scipy.stats import qmc
 
     u, y, cells = prior_table(inference, out / "prior")
@@ -322,7 +334,7 @@ def infer(inference: Inference, out: Path) -> dict:
         held = json.loads(path.read_text())
         if held.get("key") == key:
             return held
-    surrogate = fit_surrogate(features(inference.prior, u), y, inference.check, inference.seed)
+    surrogate = fit_surrogate(features(inference.prior, u), y, inference.check, inference.seed, pool)
     with warnings.catch_warnings():  # balance needs a power of 2; the file's count is what it asks for
         warnings.simplefilter("ignore", UserWarning)
         points = qmc.Sobol(len(inference.prior), scramble=True, seed=inference.seed + 1).random(
@@ -422,7 +434,7 @@ def run_inference(inference: Inference, out: str | Path, fmu_dir=None, workers: 
             run_campaign(campaign, out / "prior" / name, fmu_dir=fmu_dir, progress=progress, pool=pool)
         stages.end(f"stores in {out / 'prior'}")
         stages.begin(2, "posterior", f"surrogate ABC on the {len(baseline_cells(prior.scenarios))} baseline cells")
-        posterior = infer(inference, out)
+        posterior = infer(inference, out, pool)
         stages.end(f"tolerance {posterior['tolerance']:g}, ESS {posterior['ess']:.0f} of "
                    f"{inference.surrogate_draws}, {posterior['distinct']} distinct of "
                    f"{inference.posterior_draws} resampled draws")
