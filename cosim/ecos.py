@@ -37,6 +37,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .fmu import user_cache
 from .master import PROXY_SCHEME
 from .scenario import variable_types
 from .ssp import NS, System
@@ -133,8 +134,7 @@ def executables() -> Path:
     if spec is None or spec.origin is None:
         raise FileNotFoundError("ecos is not installed: pip install ecospy tbb")
     wheel = Path(spec.origin).parent / "binaries"
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    folder = cache / "auv-cosim" / f"ecos-{importlib.metadata.version('ecospy')}"
+    folder = user_cache() / f"ecos-{importlib.metadata.version('ecospy')}"
     for name in ("ecos", "proxyfmu"):
         copy = folder / name
         if not copy.exists() or copy.stat().st_size != (wheel / name).stat().st_size:

@@ -84,11 +84,16 @@ KEEP = 64  # extracted FMUs kept in the cache; older ones go once they have been
 IDLE_S = 3600.0  # an entry this recently used may be open in another process and is never removed
 
 
+def user_cache() -> Path:
+    """The project's folder in the user's cache (``$XDG_CACHE_HOME``, else ``~/.cache``)."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "auv-cosim"
+
+
 def cache_folder() -> Path:
-    """Where extracted FMUs are kept: ``$AUV_COSIM_CACHE``, else ``fmus`` in the user's cache folder."""
+    """Where extracted FMUs are kept: ``$AUV_COSIM_CACHE``, else ``fmus`` in the project's user cache."""
     if os.environ.get(CACHE_ENV):
         return Path(os.environ[CACHE_ENV])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "auv-cosim" / "fmus"
+    return user_cache() / "fmus"
 
 
 def file_key(path: Path) -> tuple:
