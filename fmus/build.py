@@ -149,11 +149,12 @@ def compile_loader(out: Path, real_binary: str, libpython: str, soname: str, fmi
 # The models' compiled kernels: the module that loads each (the kernel goes into its folder in the bundle),
 # its name, and the function of the tree's own code that writes its C (plant/ccode.py translates the models'
 # Python). IEEE double as the interpreter computes it: no fast-math, no FMA contraction, and libm's own sin,
-# cos, tan, exp and fmod rather than the compiler's folded or fused (sincos) versions.
+# cos, tan, exp, log and fmod rather than the compiler's folded or fused (sincos) versions.
 KERNELS = (("plant.auv", "plant", "plant.ccode:plant_source"),
            ("controller.laws", "controller", "controller.ccode:controller_source"))
 KERNEL_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off", "-fno-fast-math",
-                "-fno-builtin-sin", "-fno-builtin-cos", "-fno-builtin-tan", "-fno-builtin-exp", "-fno-builtin-fmod")
+                "-fno-builtin-sin", "-fno-builtin-cos", "-fno-builtin-tan", "-fno-builtin-exp", "-fno-builtin-log",
+                "-fno-builtin-fmod")
 
 
 def kernel_sources(root: str | Path = ROOT) -> dict[str, str]:

@@ -6,9 +6,10 @@ fixed-length double arrays; assignments (tuple assignments evaluate every right 
 does); ``+=``-style updates; ``if``/``elif``/``else``; ``for i in range(...)``; ``while``; ``a if c else b``;
 ``and``/``or``/``not``; single comparisons; ``raise E(value)`` (returned as an error code with the
 value); calls of other kernel functions and of ``abs``, ``min``, ``max`` (two arguments, with Python's
-choice of the first on ties and NaN) and ``math.sqrt/cos/sin/tan/exp/fmod/copysign/isfinite`` (the libm the
-interpreter calls); ``//`` of integers (floored, as Python's). Anything else is refused with its line, never
-guessed.
+choice of the first on ties and NaN), ``round`` (of a finite float, its integer used as a number) and
+``math.sqrt/cos/sin/tan/exp/log/fmod/copysign/isfinite`` (the libm the interpreter calls); ``//`` of integers
+(floored, as Python's); ``& | ^ >> <<`` of non-negative integers that stay below 2**32. Anything else is
+refused with its line, never guessed.
 
 Bit-identity by construction: every operation keeps its operands in the tree's order, fully
 parenthesised; literals are written as hexadecimal floats (exact); ``/`` converts to double first
@@ -23,7 +24,7 @@ import inspect
 import math
 from dataclasses import dataclass, field
 
-from . import thrusters
+from . import sensors, thrusters
 from .auv import CONSTANTS, NU, THRUSTER_FUNCTIONS, model_source, plant_variant
 from .kinematics import THETA_MAX
 
@@ -49,7 +50,8 @@ static inline long py_floordiv(long a, long b) {
 
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}
 _COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
-_MATH = {"sqrt", "cos", "sin", "tan", "exp", "fmod", "copysign"}
+_MATH = {"sqrt", "cos", "sin", "tan", "exp", "log", "fmod", "copysign"}
+_BITWISE = {ast.BitAnd: "&", ast.BitOr: "|", ast.BitXor: "^", ast.RShift: ">>", ast.LShift: "<<"}  # of integers
 _CONSTANTS = {"pi": math.pi, "inf": math.inf}
 
 
@@ -100,8 +102,12 @@ class _Function:
             return type(node.value) is int
         if isinstance(node, ast.Name):
             return self.kind(node.id) == "long" or self.names.get(node.id, "").endswith("L")
-        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.FloorDiv)):
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.FloorDiv, *_BITWISE)):
             return self.integer(node.left) and self.integer(node.right)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "int":
+            return True
+        if isinstance(node, ast.IfExp):
+            return self.integer(node.body) and self.integer(node.orelse)
         return False
 
     def expr(self, node) -> str:
@@ -130,6 +136,10 @@ class _Function:
                 if not (self.integer(node.left) and self.integer(node.right)):
                     self.fail(node, "// of something other than integers")
                 return f"py_floordiv({a}, {b})"
+            if type(node.op) in _BITWISE:  # of non-negative integers below 2**32 (the generator's words)
+                if not (self.integer(node.left) and self.integer(node.right)):
+                    self.fail(node, "a bitwise operator on something other than integers")
+                return f"({a} {_BITWISE[type(node.op)]} {b})"
             self.fail(node, "an operator outside + - * / %")
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.USub):
@@ -168,6 +178,8 @@ class _Function:
                 return f"fabs({args[0]})"
             if f.id in ("min", "max") and len(args) == 2:
                 return f"py_{f.id}({args[0]}, {args[1]})"
+            if f.id == "round" and len(args) == 1:  # of a float, used as a number: half to even, and an integer
+                return f"(nearbyint({args[0]}) + 0.0)"  # has no -0.0 (Python's 0 * x is +0.0 for x > 0)
             if f.id == "float" and len(args) == 1:
                 return f"((double){args[0]})"
             if f.id == "int" and len(args) == 1:  # of a float: truncates, as C's conversion
@@ -367,7 +379,7 @@ def plant_source() -> str:
                 for i, name in enumerate(("a0", "a1", "a2", "b0", "b1", "b2"))}
     products.update((f"M_inv{i}", f"SPARSE_ROW({6 + i}, {', '.join(f'F{j}' for j in range(6))})") for i in range(6))
     names = {name: f"k[{72 + i}]" for i, name in enumerate(CONSTANTS)}
-    names.update(THETA_MAX=hexfloat(THETA_MAX), SPARSE_ROW="SPARSE_ROW", **module_constants([thrusters]))
+    names.update(THETA_MAX=hexfloat(THETA_MAX), SPARSE_ROW="SPARSE_ROW", **module_constants([thrusters, sensors]))
     C, A = "const double*", "double*"
     signatures = {
         "thrusters_command": Signature({"tp": C, "ts": A, "tau": C, "command": A},
@@ -377,7 +389,18 @@ def plant_source() -> str:
                                        longs={"m", "n", "x"}),
         "thrusters_output": Signature({"tp": C, "ts": A}, longs={"m", "n"}),
     }
+    chain = {"x": C, "noise": C, "sigma": C, "bias": C, "resolution": C, "chain": "long", "state": A, "dt": "double",
+             "heave_tau": "double", "y": A}
+    signatures.update(
+        mt_word=Signature({"mt": A}, longs={"i", "y", "j"}, result="double"),
+        mt_random=Signature({"mt": A}, longs={"a", "b"}, result="double"),
+        mt_gauss=Signature({"mt": A}, result="double"),
+        sense=Signature(chain, errors={"OverflowError": 1}),
+        sense_drawn=Signature({"mt": A, **chain, "noise": A}, errors={"OverflowError": 1}),
+    )
     sources = [inspect.getsource(getattr(thrusters, name)) for name in THRUSTER_FUNCTIONS]
+    sources += [inspect.getsource(getattr(sensors, name)) for name in ("mt_word", "mt_random", "mt_gauss", "sense",
+                                                                           "sense_drawn")]
     for payload in (False, True):
         for current in (False, True):
             for thrusted in (False, True):
@@ -389,6 +412,6 @@ def plant_source() -> str:
                     params.update(tau=C, tp=C, ts=A, t="double", applied=A)
                 signatures[name] = Signature({**params, "out": A}, returns="out", errors={"SingularAttitudeError": 1},
                                              arrays={"command": thrusters.MAX_THRUSTERS, "body": 6} if thrusted else {})
-    exported = tuple(name for name in signatures if name.startswith("auv_advance"))
+    exported = tuple(name for name in signatures if name.startswith("auv_advance") or name == "sense_drawn")
     body = translate("\n\n".join(sources), signatures, names, exported=exported)
     return "\n".join([PRELUDE, _SPARSE_ROW, "#define SPARSE_ROW(i, ...) sparse_row(k, i, __VA_ARGS__)\n", body])

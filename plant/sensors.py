@@ -21,13 +21,17 @@ point fall on the side of a boundary they are meant to.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import random
+from array import array
 from dataclasses import dataclass
+from pathlib import Path
+
+from .native import ADDRESS, address, function, load
 
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
-UNMEASURED = ("x", "y", "u", "v")  # no DVL, no camera positioning
-_UNMEASURED = tuple(CHANNELS.index(name) for name in UNMEASURED)
+UNMEASURED = ("x", "y", "u", "v")  # no DVL, no camera positioning: sense() zeroes y[0], y[1], y[6], y[7]
 
 
 FREEZE, DROPOUT = 1, 2
@@ -90,8 +94,125 @@ class Sensors:
         return self
 
 
-def quantise(x: float, step: float) -> float:
-    return round(x / step) * step if step > 0.0 else x
+# the filter's state between samples, in an array the kernel reads and writes: whether a depth was measured,
+# that depth, the heave estimate
+SEEN, DEPTH, HEAVE = 0, 1, 2
+
+
+def sense(x, noise, sigma, bias, resolution, chain, state, dt, heave_tau, y):
+    """y = what the sensors report of the true state ``x`` given the 12 standard normal draws ``noise``; ``dt``
+    is the time since the last sample (0 at the first). Written in the kernels' subset (plant/ccode.py): the
+    plant's kernel runs this same text compiled."""
+    for i in range(12):
+        y[i] = x[i] + sigma[i] * noise[i]
+    if chain == 0:
+        return
+    for i in range(12):
+        a = y[i] + bias[i]
+        if resolution[i] > 0.0:  # the output's step
+            steps = a / resolution[i]
+            if not math.isfinite(steps):  # a step too fine for a double: what round() raises
+                raise OverflowError(steps)
+            a = round(steps) * resolution[i]
+        y[i] = a
+    depth = y[2]
+    if state[SEEN] != 0.0 and dt != 0.0:  # heave: the first-order filtered difference of the depth
+        rate = (depth - state[DEPTH]) / dt
+        state[HEAVE] += dt / (heave_tau + dt) * (rate - state[HEAVE])
+    state[SEEN] = 1.0
+    state[DEPTH] = depth
+    y[8] = state[HEAVE]
+    y[0] = 0.0  # UNMEASURED
+    y[1] = 0.0
+    y[6] = 0.0
+    y[7] = 0.0
+
+
+# -- the noise generator, compiled: CPython's random.Random (the Mersenne Twister MT19937, random() of 53 bits
+# and gauss()) in the kernels' subset, so the kernel draws the interpreter's numbers. Its state is one array:
+# the 624 words, the position, and gauss()'s second value (whether there is one, and it); Measurement moves it
+# to and from a random.Random, which the interpreter draws from and an FMU state pickles.
+WORDS, POSITION, HAS_NEXT, NEXT = 624, 624, 625, 626
+GENERATOR_SIZE = 627
+TWOPI = 2.0 * math.pi  # random.TWOPI
+
+
+def mt_word(mt):
+    """The generator's next 32-bit word (CPython's genrand_uint32), as a float."""
+    i = int(mt[POSITION])
+    if i >= 624:  # the twist: every word anew
+        for k in range(623):
+            y = (int(mt[k]) & 0x80000000) | (int(mt[k + 1]) & 0x7fffffff)
+            j = k + 397 if k < 227 else k - 227
+            mt[k] = float(int(mt[j]) ^ (y >> 1) ^ (0x9908b0df if y & 1 else 0))
+        y = (int(mt[623]) & 0x80000000) | (int(mt[0]) & 0x7fffffff)
+        mt[623] = float(int(mt[396]) ^ (y >> 1) ^ (0x9908b0df if y & 1 else 0))
+        i = 0
+    y = int(mt[i])
+    mt[POSITION] = float(i + 1)
+    y = y ^ (y >> 11)
+    y = y ^ ((y << 7) & 0x9d2c5680)
+    y = y ^ ((y << 15) & 0xefc60000)
+    y = y ^ (y >> 18)
+    return float(y)
+
+
+def mt_random(mt):
+    """random.random(): 53 bits from two words, in [0, 1)."""
+    a = int(mt_word(mt)) >> 5
+    b = int(mt_word(mt)) >> 6
+    return (a * 67108864.0 + b) * (1.0 / 9007199254740992.0)
+
+
+def mt_gauss(mt):
+    """random.gauss(0.0, 1.0): Box-Muller, the second value kept for the next call."""
+    if mt[HAS_NEXT] != 0.0:
+        mt[HAS_NEXT] = 0.0
+        return 0.0 + mt[NEXT] * 1.0
+    x2pi = mt_random(mt) * TWOPI
+    g2rad = math.sqrt(-2.0 * math.log(1.0 - mt_random(mt)))
+    z = math.cos(x2pi) * g2rad
+    mt[HAS_NEXT] = 1.0
+    mt[NEXT] = math.sin(x2pi) * g2rad
+    return 0.0 + z * 1.0
+
+
+def sense_drawn(mt, x, noise, sigma, bias, resolution, chain, state, dt, heave_tau, y):
+    """The kernel's entry: the 12 draws from the generator ``mt`` in channel order, then sense()."""
+    for i in range(12):
+        noise[i] = mt_gauss(mt)
+    sense(x, noise, sigma, bias, resolution, chain, state, dt, heave_tau, y)
+
+
+def generator_array(rng: random.Random) -> array:
+    """The compiled generator's state array at ``rng``'s position."""
+    _, words, following = rng.getstate()
+    return array("d", [*words, 0.0 if following is None else 1.0, 0.0 if following is None else following])
+
+
+def generator_state(mt: array) -> tuple:
+    """random.Random.getstate() of the compiled generator's state array."""
+    return 3, tuple(int(w) for w in mt[:WORDS + 1]), mt[NEXT] if mt[HAS_NEXT] else None
+
+
+def native_sense(library):
+    """sense_drawn() as the compiled kernel, called with the arrays of a Measurement (the same bits)."""
+    kernel = function(library, "sense_drawn", ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ctypes.c_long,
+                      ADDRESS, ctypes.c_double, ctypes.c_double, ADDRESS, ADDRESS)
+    x, noise, y, error = array("d", [0.0] * 12), array("d", [0.0] * 12), array("d", [0.0] * 12), ctypes.c_double()
+    buffers = address(x), address(noise), address(y)
+
+    def compiled(mt, state, sigma, bias, resolution, chain, filter_state, dt, heave_tau) -> list[float]:
+        if len(state) != 12:  # the array's address holds only at its length
+            raise ValueError(f"the sensors take 12 channels, not {len(state)}")
+        x[:] = array("d", state)
+        if kernel(address(mt), buffers[0], buffers[1], address(sigma), address(bias), address(resolution), chain,
+                  address(filter_state), dt, heave_tau, buffers[2], ctypes.byref(error)):
+            raise OverflowError(error.value)
+        return y.tolist()
+
+    compiled.arrays = x, noise, y  # kept alive with the function that writes them
+    return compiled
 
 
 class Measurement:
@@ -100,12 +221,32 @@ class Measurement:
     def __init__(self, sensors: Sensors):
         self.sensors = sensors
         self.rng = random.Random(sensors.seed)
-        self.sigma = [float(s) for s in sensors.sigma]
-        self.depth: float | None = None  # the last measured depth, for the heave filter
-        self.heave = 0.0
+        self.sigma = array("d", sensors.sigma)
+        self.bias, self.resolution = array("d", sensors.bias), array("d", sensors.resolution)
+        self.filter = array("d", [0.0, 0.0, 0.0])  # SEEN, DEPTH, HEAVE
+        if any(len(a) != len(CHANNELS) for a in (self.sigma, self.bias, self.resolution)):
+            raise ValueError(f"the sensors take a sigma, bias and resolution per channel ({len(CHANNELS)})")
         self.faults = [(i, f) for i, f in enumerate(sensors.faults) if f.active]
         self.last: list[float] | None = None  # the last output, which a freeze or dropout holds
         self.valid = [1.0] * len(CHANNELS)
+        self._kernel()
+
+    def _kernel(self) -> None:
+        """The draws and sense() compiled where the plant's kernel loads (the plant reports why not), from a
+        state array kept at ``rng``'s position; else interpreted, from ``rng``."""
+        library, _ = load(Path(__file__).parent, "plant")
+        self.compiled = native_sense(library) if library is not None else None
+        self.generator = generator_array(self.rng) if library is not None else None
+
+    # pickling (FMU state): the generator as a random.Random at its position; the kernel is found again
+    def __getstate__(self) -> dict:
+        if self.generator is not None:
+            self.rng.setstate(generator_state(self.generator))
+        return {k: v for k, v in self.__dict__.items() if k not in ("compiled", "generator")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._kernel()
 
     def __call__(self, x, dt: float | None, t: float = 0.0) -> list[float]:
         """Measured [eta, nu] of the true state ``x`` at time ``t``; ``dt`` is the time since the last call
@@ -135,17 +276,11 @@ class Measurement:
         s = self.sensors
         if not s.enabled:
             return list(x)
+        if self.compiled is not None:
+            return self.compiled(self.generator, x, self.sigma, self.bias, self.resolution, int(s.chain), self.filter,
+                                 dt or 0.0, s.heave_tau)
         gauss = self.rng.gauss
-        noisy = [a + sd * gauss(0.0, 1.0) for a, sd in zip(x, self.sigma)]
-        if not s.chain:
-            return noisy
-        y = [quantise(a + b, q) for a, b, q in zip(noisy, s.bias, s.resolution)]
-        depth = y[2]
-        if self.depth is not None and dt:
-            rate = (depth - self.depth) / dt
-            self.heave += dt / (s.heave_tau + dt) * (rate - self.heave)
-        self.depth = depth
-        y[8] = self.heave
-        for i in _UNMEASURED:
-            y[i] = 0.0
+        draws = [gauss(0.0, 1.0) for _ in CHANNELS]  # in channel order: the stream the results depend on
+        y = [0.0] * len(CHANNELS)
+        sense(x, draws, self.sigma, self.bias, self.resolution, int(s.chain), self.filter, dt or 0.0, s.heave_tau, y)
         return y

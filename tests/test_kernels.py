@@ -15,7 +15,7 @@ from array import array
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controller import laws
@@ -27,7 +27,7 @@ from cosim.scenario import build_system, load_scenario
 from cosim.studies.campaign import overrides
 from cosim.studies.tank import load_tank
 from fmus.build import compile_kernels
-from plant import native
+from plant import native, sensors
 from plant.auv import Payload, compile_model, native_advance
 from plant.ccode import Signature, Untranslatable, translate
 from plant.kinematics import SingularAttitudeError
@@ -57,6 +57,7 @@ def compiled(kernels, plant_kernel, monkeypatch):
     """The models load their kernels from ``kernels`` (not the tree, where none may be installed)."""
     monkeypatch.delenv(native.PURE_PYTHON, raising=False)
     monkeypatch.setattr(laws, "load", lambda folder, name: native.load(kernels, name))
+    monkeypatch.setattr(sensors, "load", lambda folder, name: native.load(kernels, name))
     return plant_kernel
 
 
@@ -164,6 +165,59 @@ def test_the_plant_kernel_stops_at_the_singular_pitch_with_the_interpreters_angl
             advance(state, [0.0] * 6, 20, 0.01)
         errors.append(str(caught.value))
     assert errors[0] == errors[1]
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**64), skip=st.integers(0, 700), n=st.integers(1, 400))
+def test_the_generator_in_the_subset_draws_the_standard_librarys_normals(seed, skip, n):
+    """The compiled noise's source text, run by the interpreter: random.Random(seed).gauss(0.0, 1.0) bit for bit,
+    across the twist of its 624 words and with the second value of a pair pending, and the same getstate()."""
+    rng = random.Random(seed)
+    for _ in range(skip):  # an odd number leaves gauss()'s second value pending
+        rng.gauss(0.0, 1.0)
+    mt = sensors.generator_array(rng)
+    want = [rng.gauss(0.0, 1.0) for _ in range(n)]
+    assert bits(sensors.mt_gauss(mt) for _ in range(n)) == bits(want)
+    assert sensors.generator_state(mt) == rng.getstate()
+
+
+channel = st.lists(st.floats(0.0, 0.02), min_size=12, max_size=12)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])  # set each time
+@given(seed=st.integers(0, 2**32), sigma=channel, bias=st.lists(st.floats(-0.01, 0.01), min_size=12, max_size=12),
+       resolution=st.lists(st.sampled_from([0.0, 1e-4, 1e-3, 0.0174, 0.5]), min_size=12, max_size=12),
+       chain=st.booleans(), heave_tau=st.sampled_from([0.0, 0.05, 0.2]),
+       steps=st.lists(st.sampled_from([0.05, 0.01, 0.0]), min_size=2, max_size=30),
+       start=st.lists(st.floats(-3.0, 3.0), min_size=12, max_size=12))
+def test_the_sensors_in_the_plant_kernel_report_the_interpreted_bits(compiled, monkeypatch, seed, sigma, bias,
+                                                                    resolution, chain, heave_tau, steps, start):
+    """Noise, bias, quantisation (ties at half a step included), the heave filter over any sample times (a repeated
+    time too) and the unmeasured channels: the compiled measurement reports the interpreted one's bits, through an
+    FMU state's pickle halfway, and leaves its generator where the interpreter's is."""
+    model = sensors.Sensors(sigma=tuple(sigma), seed=seed, chain=chain, resolution=tuple(resolution), bias=tuple(bias),
+                            heave_tau=heave_tau)
+    logs = []
+    for forced in ("", "1"):
+        monkeypatch.setenv(native.PURE_PYTHON, forced)
+        m, x, log = sensors.Measurement(model), list(start), []
+        assert (m.compiled is None) == bool(forced)
+        for k, dt in enumerate(steps):
+            x = [a + 0.0005 * (i + 1) for i, a in enumerate(x)]
+            log += bits(m(x, dt if k else None))
+            if k == len(steps) // 2:
+                m = pickle.loads(pickle.dumps(m))
+        log.append(pickle.loads(pickle.dumps(m)).rng.getstate())
+        logs.append(log)
+    assert logs[0] == logs[1]
+
+
+def test_a_quantisation_too_fine_for_a_double_fails_alike_compiled_and_interpreted(compiled, monkeypatch):
+    model = sensors.Sensors(chain=True, resolution=(1e-310,) * 12)
+    for forced in ("", "1"):
+        monkeypatch.setenv(native.PURE_PYTHON, forced)
+        with pytest.raises(OverflowError, match="inf"):
+            sensors.Measurement(model)([1.0] * 12, None)
 
 
 def _samples(seed: int, law: str, scheme: str, substeps: int, delay: int, lag: float,
