@@ -36,6 +36,7 @@ from ctypes import byref
 from functools import partial
 from pathlib import Path
 
+import numpy as np
 from fmpy import read_model_description
 from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
@@ -180,14 +181,13 @@ def _driver(inst: FmuInstance, inputs: list[str], h: float) -> dict:
     check, the copy of the values), on ``inst``."""
     api, component = inst._api, inst._slave.component
     outputs = inst.names("output")
-    read = inst.reader(outputs)
-    raw_get, get_args, _ = inst._raw_values(api.getter, inst.value_references(outputs))
-    driver = {"getReal": _best(read) - _best(lambda: raw_get(*get_args))}
+    read, row = inst.reader_at(outputs), np.empty(len(outputs))  # as the master reads: into its log's row
+    raw_get, get_args = inst._raw_values(api.getter, inst.value_references(outputs))
+    driver = {"getReal": _best(lambda: read(row.ctypes.data)) - _best(lambda: raw_get(*get_args))}
     if inputs:
-        write = inst.writer(inputs)
-        raw_set, set_args, buf = inst._raw_values(api.setters["Real"], inst.value_references(inputs))
-        values = list(buf)
-        driver["setReal"] = _best(lambda: write(values)) - _best(lambda: raw_set(*set_args))
+        send, _ = inst.writer_from(inputs)
+        raw_set, set_args = inst._raw_values(api.setters["Real"], inst.value_references(inputs))
+        driver["setReal"] = _best(send) - _best(lambda: raw_set(*set_args))
     step = inst.stepper(h)
     raw_step = inst._raw("doStep")
     flags = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean()]

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import time
 import zipfile
-from ctypes import PYFUNCTYPE, byref, c_void_p, cast
+from ctypes import CFUNCTYPE, PYFUNCTYPE, byref, c_void_p, cast
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -300,37 +300,57 @@ class FmuInstance:
     def get_real(self, vrs: list[int]) -> np.ndarray:
         return np.array(self._fmi(self._api.getter, vrs))
 
-    def reader(self, names):
-        """A function returning the current values of ``names``: one fmi2GetReal (fmi3GetFloat64) into
-        buffers made once."""
+    def reader_at(self, names):
+        """A function writing the current values of ``names`` to the doubles at an address it is given (a row of
+        the master's log): one fmi2GetReal (fmi3GetFloat64), no Python float made."""
         vrs = self.value_references(names)
         method = self._api.getter
-        call, args, buf = self._raw_values(method, vrs)
+        call, (component, refs, n, _, *tail) = self._raw_values(method, vrs, addressed=True)
         messages = self.messages  # the same list for the instance's life
 
-        def read() -> list[float]:
+        def read(at: int) -> None:
             seen = len(messages)
-            status = call(*args)
+            status = call(component, refs, n, at, *tail)
             if status or len(messages) != seen:  # ok with nothing logged needs no check
                 self._check(method, status, seen)
-            return buf[:]
 
         return read
 
-    def writer(self, names):
-        """A function setting ``names`` from a sequence of floats: one fmi2SetReal (fmi3SetFloat64),
-        buffers made once."""
+    def reader(self, names):
+        """A function returning the current values of ``names`` as a new list (:meth:`reader_at`)."""
+        values = np.empty(len(names))
+        read, at = self.reader_at(names), values.ctypes.data
+
+        def listed() -> list[float]:
+            read(at)
+            return values.tolist()
+
+        return listed
+
+    def writer_from(self, names):
+        """(send, values): ``send()`` sets ``names`` from the array ``values``, which the caller fills; one
+        fmi2SetReal (fmi3SetFloat64), buffers made once."""
         vrs = self.value_references(names)
         method = self._api.setters["Real"]
-        call, args, buf = self._raw_values(method, vrs)
+        call, args = self._raw_values(method, vrs)
+        values = np.frombuffer(args[3], dtype=np.float64)  # a view of the call's own buffer
         messages = self.messages
 
-        def write(values) -> None:
-            buf[:] = values
+        def send() -> None:
             seen = len(messages)
             status = call(*args)
             if status or len(messages) != seen:
                 self._check(method, status, seen)
+
+        return send, values
+
+    def writer(self, names):
+        """A function setting ``names`` from a sequence of floats (:meth:`writer_from`)."""
+        send, values = self.writer_from(names)
+
+        def write(given) -> None:
+            values[:] = given
+            send()
 
         return write
 
@@ -352,23 +372,29 @@ class FmuInstance:
 
         return step
 
-    def _raw_values(self, method: str, vrs: list[int]):
-        """The C function behind fmpy's ``method`` and its arguments for ``vrs``, with the value buffer they
-        name: made once, so the loop's calls build nothing (FMI 3.0 passes the number of values too)."""
+    def _raw_values(self, method: str, vrs: list[int], addressed: bool = False):
+        """The C function behind fmpy's ``method`` and its arguments for ``vrs``: made once, so the loop's calls
+        build nothing (FMI 3.0 passes the number of values too). The values are a buffer made here, or with
+        ``addressed`` an address the caller passes in their place (the function then takes one)."""
         n = len(vrs)
-        refs, buf = (fmi2ValueReference * n)(*vrs), (self._api.real * n)()
-        args = (self._slave.component, refs, n, buf) + (() if self.fmi == "2" else (n,))
-        return self._raw(method), args, buf
+        buf = None if addressed else (self._api.real * n)()
+        args = (self._slave.component, (fmi2ValueReference * n)(*vrs), n, buf) + (() if self.fmi == "2" else (n,))
+        return self._raw(method, values_at=3 if addressed else None), args
 
-    def _raw(self, method: str):
-        """The C function behind fmpy's ``method``, for the loop. pythonfmu's binaries (ours, and any PythonFMU or
-        PythonFMU3 build) take the GIL for the whole of every call, so one is called holding it: ctypes would
-        release it only for the binary to take it back (profiled: 6 us a step for our four FMUs). Any other FMU
-        is called as fmpy calls it, the GIL released for the host's other threads."""
+    def _raw(self, method: str, values_at: int | None = None):
+        """The C function behind fmpy's ``method``, for the loop; with ``values_at``, that argument is taken as an
+        address. pythonfmu's binaries (ours, and any PythonFMU or PythonFMU3 build) take the GIL for the whole of
+        every call, so one is called holding it: ctypes would release it only for the binary to take it back
+        (profiled: 6 us a step for our four FMUs). Any other FMU is called as fmpy calls it, the GIL released
+        for the host's other threads."""
         function = self._slave._functions[self._api.raw(method)]
-        if "PythonFMU" not in (self.md.generationTool or ""):
+        argtypes = list(function.argtypes)
+        if values_at is not None:
+            argtypes[values_at] = c_void_p
+        held = "PythonFMU" in (self.md.generationTool or "")
+        if not held and values_at is None:
             return function
-        return PYFUNCTYPE(function.restype, *function.argtypes)(cast(function, c_void_p).value)
+        return (PYFUNCTYPE if held else CFUNCTYPE)(function.restype, *argtypes)(cast(function, c_void_p).value)
 
     def _check(self, what: str, status: int, seen: int) -> None:
         """Raise if a raw call (fmpy's method ``what``) returned worse than a warning or logged an error. Run

@@ -254,22 +254,26 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
     columns = [f"{n}.{v}" for n in order for v in out_names[n]]
     position = {name: i for i, name in enumerate(columns)}  # index of each output in a step's flat row
     bounds = np.cumsum([0] + [len(out_names[n]) for n in order]).tolist()
-    span = {n: slice(bounds[i], bounds[i + 1]) for i, n in enumerate(order)}
-    # what each component reads from the flat row of outputs, and how (linear transformations)
+    # the log: a row per communication point, its time then every output; the FMUs write their outputs into it
+    width = 1 + len(columns)
+    log = np.empty((steps + 1, width))
+    log[:, 0] = t0 + h * np.arange(steps + 1)
+    times = log[:, 0].tolist()
+    base, stride = log.ctypes.data, width * log.itemsize
+    at = {n: (1 + bounds[i]) * log.itemsize for i, n in enumerate(order)}  # a component's place in a row
+    # what each component reads from a row, and how (linear transformations): gathered into its input buffer
     sources = {n: [] for n in order}
     for con in system.connections:
-        sources[con.end_element].append((con.end_connector, position[f"{con.start_element}.{con.start_connector}"],
+        sources[con.end_element].append((con.end_connector, 1 + position[f"{con.start_element}.{con.start_connector}"],
                                          con.factor, con.offset))
-    gather, write = {}, {}
+    send_inputs, inputs = {}, {}
     for n, src in sources.items():
-        if not src:
-            continue
-        write[n] = instances[n].writer([s[0] for s in src])
-        if all(f == 1.0 and o == 0.0 for _, _, f, o in src):  # plain connections: the outputs as they are
-            gather[n] = lambda row, _index=[i for _, i, _, _ in src]: [row[i] for i in _index]
-        else:
-            gather[n] = lambda row, _src=src: [row[i] * f + o for _, i, f, o in _src]
-    read = {n: instances[n].reader(out_names[n]) for n in order}
+        if src:
+            send_inputs[n], values = instances[n].writer_from([s[0] for s in src])
+            linear = not all(f == 1.0 and o == 0.0 for _, _, f, o in src)
+            inputs[n] = (values, np.array([i for _, i, _, _ in src]),
+                         (np.array([f for *_, f, _ in src]), np.array([o for *_, o in src])) if linear else None)
+    read = {n: instances[n].reader_at(out_names[n]) for n in order}
     step = {n: instances[n].stepper(h) for n in order}
     send = None
     if stream is not None:
@@ -277,28 +281,31 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
         send = _timed(stream.send, "stream", clock.spent) if clock is not None else stream.send
     if timings is not None:
         read = {n: _timed(f, f"getReal.{n}", timings) for n, f in read.items()}
-        write = {n: _timed(f, f"setReal.{n}", timings) for n, f in write.items()}
+        send_inputs = {n: _timed(f, f"setReal.{n}", timings) for n, f in send_inputs.items()}
         step = {n: _timed(f, f"doStep.{n}", timings) for n, f in step.items()}
     if clock is not None:  # each component's calls, summed per step
         read = {n: _timed(f, n, clock.spent) for n, f in read.items()}
-        write = {n: _timed(f, n, clock.spent) for n, f in write.items()}
+        send_inputs = {n: _timed(f, n, clock.spent) for n, f in send_inputs.items()}
         step = {n: _timed(f, n, clock.spent) for n, f in step.items()}
-    times = (t0 + h * np.arange(steps + 1)).tolist()
-    receivers = [n for n in order if n in write]
-    readers = [read[n] for n in order]
+    receivers = [n for n in order if n in inputs]
+    readers = [(read[n], at[n]) for n in order]
 
-    def read_row() -> list[float]:
-        row = []
-        for r in readers:
-            row += r()
-        return row
+    def set_inputs(n: str, row: np.ndarray) -> None:
+        """Component n's inputs from a row of the log: the outputs they connect to, times factor plus offset."""
+        values, index, linear = inputs[n]
+        row.take(index, out=values)
+        if linear is not None:
+            np.multiply(values, linear[0], out=values)
+            np.add(values, linear[1], out=values)
+        send_inputs[n]()
 
-    rows, error = [], None
+    done, error = 0, None  # rows of the log complete
     try:
-        row = read_row()
-        rows.append(row)
+        for r, offset in readers:
+            r(base + offset)
+        done = 1
         if send is not None:
-            send(times[0], row)
+            send(times[0], log[0, 1:].tolist())
         for k in range(steps):
             if clock is not None:
                 clock.tick(k)
@@ -306,22 +313,24 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
             for inst, values in changes.get(k, ()):  # between steps: they act from this step on
                 inst.time = t
                 inst.set_parameters(values)
+            row, next_at = log[k + 1], base + (k + 1) * stride
             if algorithm == "jacobi":
                 for n in receivers:
-                    write[n](gather[n](row))
+                    set_inputs(n, log[k])
                 for n in order:
                     step[n](t)
-                row = read_row()
-            else:
-                row = row[:]  # the newest outputs of the components stepped so far
+                for r, offset in readers:
+                    r(next_at + offset)
+            else:  # the newest outputs of the components stepped so far
+                row[1:] = log[k, 1:]
                 for n in order:
-                    if n in write:
-                        write[n](gather[n](row))
+                    if n in inputs:
+                        set_inputs(n, row)
                     step[n](t)
-                    row[span[n]] = read[n]()
-            rows.append(row)
+                    read[n](next_at + at[n])
+            done = k + 2
             if send is not None:
-                send(times[k + 1], row)
+                send(times[k + 1], row[1:].tolist())
             if progress is not None:
                 progress(times[k + 1], times[-1])
             if interrupted[0]:
@@ -331,9 +340,6 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
         error = str(err)
     if clock is not None:
         clock.stop()
-    # every column is f8: the structured log is a view of one 2-D array, filled by two assignments
-    table = np.empty((len(rows), 1 + len(columns)))  # no rows: a failure at the first read
-    table[:, 0] = times[: len(rows)]
-    table[:, 1:] = np.reshape(rows, (len(rows), len(columns)))
-    data = table.view([("time", "f8")] + [(c, "f8") for c in columns]).reshape(len(rows))
+    # every column is f8: the structured log is a view of the rows complete (none: a failure at the first read)
+    data = log[:done].view([("time", "f8")] + [(c, "f8") for c in columns]).reshape(done)
     return Result(data, error is None, error, system.name, algorithm, h, columns)

@@ -289,7 +289,7 @@ def plant_variant(payload: bool, current: bool, thrusters: bool = False) -> str:
     return f"auv_advance_p{int(payload)}c{int(current)}t{int(thrusters)}"
 
 
-def native_advance(library: ctypes.CDLL, vehicle: Vehicle, B: float, scale, payload: Payload, tension: float,
+def native_advance(library: ctypes.PyDLL, vehicle: Vehicle, B: float, scale, payload: Payload, tension: float,
                    current: bool = False, thrusters: bool = False):
     """compile_model's ``advance`` as the compiled kernel (plant/ccode.py translates the same text), with
     the same arguments, result and errors, bit for bit."""
@@ -412,8 +412,8 @@ class Auv:
         """Advance by ``dt`` from time ``t`` with tau and w held, in equal RK4 sub-steps no longer than h."""
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"communication step {dt!r} must be > 0")
-        for names, values in ((_TAU, tau), (_W, w)):
-            if not all(math.isfinite(a) for a in values):
+        if not math.isfinite(sum(tau) + sum(w)):  # a NaN or an infinity carries into the sum (an overflow too)
+            for names, values in ((_TAU, tau), (_W, w)):
                 _check_finite(dict(zip(names, values)))
         commanded = [min(max(float(c), -m), m) for c, m in zip(self.commanded.push(tau), self.limits)]
         w = [float(d) for d in w]
@@ -441,7 +441,7 @@ class Auv:
         if self.current is not None:
             x = _relative(x, flow, 1.0)
             self.current.advance(dt)
-        if not all(math.isfinite(a) for a in x):
+        if not math.isfinite(sum(x)) and not all(math.isfinite(a) for a in x):
             raise FloatingPointError("the state became non-finite; the step diverged")
         if not abs(x[4]) < THETA_MAX:  # Assumption 1: report the singularity instead of integrating past it
             raise SingularAttitudeError(x[4])

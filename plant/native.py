@@ -18,7 +18,7 @@ from array import array
 from pathlib import Path
 
 PURE_PYTHON = "AUV_COSIM_PURE_PYTHON"
-_loaded: dict[Path, tuple[ctypes.CDLL | None, str]] = {}
+_loaded: dict[Path, tuple[ctypes.PyDLL | None, str]] = {}
 
 
 def library_name(kernel: str) -> str:
@@ -31,7 +31,7 @@ def forced() -> bool:
     return os.environ.get(PURE_PYTHON, "") not in ("", "0")
 
 
-def load(folder: str | Path, kernel: str) -> tuple[ctypes.CDLL | None, str]:
+def load(folder: str | Path, kernel: str) -> tuple[ctypes.PyDLL | None, str]:
     """(library, "") or (None, why not): the kernel ``kernel`` from ``folder``, loaded once per process."""
     if forced():
         return None, f"{PURE_PYTHON}={os.environ[PURE_PYTHON]} asks for the interpreted models"
@@ -41,14 +41,16 @@ def load(folder: str | Path, kernel: str) -> tuple[ctypes.CDLL | None, str]:
             return None, f"no compiled {kernel} kernel {path.name} (built without a C compiler, or for another " \
                          "platform): the interpreted models run instead, with the same numbers"
         try:
-            _loaded[path] = ctypes.CDLL(str(path)), ""
+            # called holding the GIL: a kernel runs for microseconds, and releasing the GIL around each call
+            # only lets the host's other threads (a Dask worker's event loop) delay the model
+            _loaded[path] = ctypes.PyDLL(str(path)), ""
         except OSError as err:
             _loaded[path] = None, f"the compiled {kernel} kernel {path.name} does not load ({err}): the " \
                                   "interpreted models run instead, with the same numbers"
     return _loaded[path]
 
 
-def function(library: ctypes.CDLL, name: str, *argtypes):
+def function(library: ctypes.PyDLL, name: str, *argtypes):
     """The kernel's C function ``name`` (int result: 0, or an error code). An array argument is passed as
     the address of an ``array('d')`` (:func:`address`): cheaper to fill and read than a ctypes array."""
     f = getattr(library, name)
