@@ -41,8 +41,7 @@ def load(folder: str | Path, kernel: str) -> tuple[ctypes.PyDLL | None, str]:
             return None, f"no compiled {kernel} kernel {path.name} (built without a C compiler, or for another " \
                          "platform): the interpreted models run instead, with the same numbers"
         try:
-            # called holding the GIL: a kernel runs for microseconds, and releasing the GIL around each call
-            # only lets the host's other threads (a Dask worker's event loop) delay the model
+            # called holding the GIL: a kernel runs for microseconds, releasing the GIL around it serves nothing
             _loaded[path] = ctypes.PyDLL(str(path)), ""
         except OSError as err:
             _loaded[path] = None, f"the compiled {kernel} kernel {path.name} does not load ({err}): the " \
