@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 from array import array
 
 import numpy as np
@@ -27,14 +28,28 @@ Y = [f"y.{n}" for n in ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p"
 
 
 def test_the_chain_reports_depth_in_steps_of_its_resolution_and_nothing_it_cannot_measure(fmus):
-    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "sensors": 1, "eta0.z": 1.0, "eta0.x": 2.0, "nu0.u": 0.1},
-                   steps=40, outputs=Y + ["eta.z"])
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "sensors": 1, "eta0.z": 1.0, "eta0.x": 2.0, "eta0.y": -1.0,
+                                      "nu0.u": 0.1, "nu0.v": -0.05}, steps=40, outputs=Y + ["eta.z"])
     step = LEONARD["resolution.z"]
     levels = log["y.z"] / step
     print(f"depth {log['eta.z'][-1]:.6f} m reported as {log['y.z'][-1]:.6f} m ({levels[-1]:.3f} steps of {step} m)")
     assert np.allclose(levels, np.round(levels), atol=1e-6)
     for name in ("y.x", "y.y", "y.u", "y.v"):
         assert np.all(log[name] == 0.0), name  # no DVL, no positioning
+
+
+def test_each_channels_noise_is_the_next_draw_of_the_seeded_generator_in_channel_order(fmus):
+    """The noise stream is part of the results: sample k's channel i is sigma_i times draw 12 k + i of
+    random.Random(seed).gauss(0, 1), whichever models run."""
+    sigma = [0.001 * (i + 1) for i in range(12)]
+    true = [f"eta.{n[2:]}" for n in Y[:6]] + [f"nu.{n[2:]}" for n in Y[6:]]
+    log = simulate(fmus["AuvPlant"], {**NEUTRAL, "seed": 11, "nu0.u": 0.1, "nu0.r": 0.02,
+                                      **{f"sigma.{n[2:]}": s for n, s in zip(Y, sigma)}},
+                   steps=3, outputs=Y + true)
+    rng = random.Random(11)
+    for k in range(4):
+        draws = [rng.gauss(0.0, 1.0) for _ in Y]
+        assert [log[n][k] for n in Y] == [log[x][k] + s * g for x, s, g in zip(true, sigma, draws)], k
 
 
 def test_the_chains_noise_has_the_datasheet_statistics_and_the_declared_bias(fmus):
