@@ -133,7 +133,6 @@ def sense(x, noise, sigma, bias, resolution, chain, state, dt, heave_tau, y):
 # the 624 words, the position, and gauss()'s second value (whether there is one, and it); Measurement moves it
 # to and from a random.Random, which the interpreter draws from and an FMU state pickles.
 WORDS, POSITION, HAS_NEXT, NEXT = 624, 624, 625, 626
-GENERATOR_SIZE = 627
 TWOPI = 2.0 * math.pi  # random.TWOPI
 
 
@@ -195,23 +194,27 @@ def generator_state(mt: array) -> tuple:
     return 3, tuple(int(w) for w in mt[:WORDS + 1]), mt[NEXT] if mt[HAS_NEXT] else None
 
 
-def native_sense(library):
-    """sense_drawn() as the compiled kernel, called with the arrays of a Measurement (the same bits)."""
+def native_sense(library, mt: array, sigma: array, bias: array, resolution: array, chain: bool, state: array,
+                 heave_tau: float):
+    """sense_drawn() as the compiled kernel over a Measurement's arrays, which it is bound to once: the function
+    it returns takes the true state and the time since the last sample (the same bits as the interpreter)."""
     kernel = function(library, "sense_drawn", ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ctypes.c_long,
                       ADDRESS, ctypes.c_double, ctypes.c_double, ADDRESS, ADDRESS)
-    x, noise, y, error = array("d", [0.0] * 12), array("d", [0.0] * 12), array("d", [0.0] * 12), ctypes.c_double()
-    buffers = address(x), address(noise), address(y)
+    noise, y, error = array("d", [0.0] * 12), array("d", [0.0] * 12), ctypes.c_double()
+    at_mt, at_noise, at_sigma, at_bias, at_resolution, at_state, at_y = map(address, (mt, noise, sigma, bias,
+                                                                                  resolution, state, y))
+    code, failed = int(chain), ctypes.byref(error)
 
-    def compiled(mt, state, sigma, bias, resolution, chain, filter_state, dt, heave_tau) -> list[float]:
-        if len(state) != 12:  # the array's address holds only at its length
-            raise ValueError(f"the sensors take 12 channels, not {len(state)}")
-        x[:] = array("d", state)
-        if kernel(address(mt), buffers[0], buffers[1], address(sigma), address(bias), address(resolution), chain,
-                  address(filter_state), dt, heave_tau, buffers[2], ctypes.byref(error)):
+    def compiled(x, dt: float) -> list[float]:
+        xs = array("d", x)
+        if len(xs) != 12:  # the kernel reads exactly these many
+            raise ValueError(f"the sensors take 12 channels, not {len(xs)}")
+        if kernel(at_mt, address(xs), at_noise, at_sigma, at_bias, at_resolution, code, at_state, dt, heave_tau,
+                  at_y, failed):
             raise OverflowError(error.value)
         return y.tolist()
 
-    compiled.arrays = x, noise, y  # kept alive with the function that writes them
+    compiled.arrays = mt, noise, sigma, bias, resolution, state, y  # kept alive with the function that writes them
     return compiled
 
 
@@ -235,8 +238,12 @@ class Measurement:
         """The draws and sense() compiled where the plant's kernel loads (the plant reports why not), from a
         state array kept at ``rng``'s position; else interpreted, from ``rng``."""
         library, _ = load(Path(__file__).parent, "plant")
-        self.compiled = native_sense(library) if library is not None else None
-        self.generator = generator_array(self.rng) if library is not None else None
+        self.compiled = self.generator = None
+        if library is not None:
+            s = self.sensors
+            self.generator = generator_array(self.rng)
+            self.compiled = native_sense(library, self.generator, self.sigma, self.bias, self.resolution, s.chain,
+                                         self.filter, s.heave_tau)
 
     # pickling (FMU state): the generator as a random.Random at its position; the kernel is found again
     def __getstate__(self) -> dict:
@@ -277,8 +284,7 @@ class Measurement:
         if not s.enabled:
             return list(x)
         if self.compiled is not None:
-            return self.compiled(self.generator, x, self.sigma, self.bias, self.resolution, int(s.chain), self.filter,
-                                 dt or 0.0, s.heave_tau)
+            return self.compiled(x, dt or 0.0)
         gauss = self.rng.gauss
         draws = [gauss(0.0, 1.0) for _ in CHANNELS]  # in channel order: the stream the results depend on
         y = [0.0] * len(CHANNELS)
