@@ -315,8 +315,9 @@ def _loop(system, instances, algorithm, h, t0, steps, progress, timings, interru
                 inst.set_parameters(values)
             row, next_at = log[k + 1], base + (k + 1) * stride
             if algorithm == "jacobi":
+                previous = log[k]
                 for n in receivers:
-                    set_inputs(n, log[k])
+                    set_inputs(n, previous)
                 for n in order:
                     step[n](t)
                 for r, offset in readers:
