@@ -172,7 +172,10 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     if (!in || !real) return;
     RESOLVE(fmi2FreeInstance);
     lifecycle_lock();
-    if (f) f(in->inner);
+    /* After its Fatal the runtime has released the instance's Python references; its free would release them
+     * again and pass on messages through them (a use-after-free: pythonfmu3 crashed in clearLogBuffer). Its
+     * small C++ object is left behind instead. */
+    if (f && !in->fatal) f(in->inner);
     instance_freed();
     lifecycle_unlock();
     logging_forget(&in->logging);
