@@ -1,7 +1,8 @@
-"""The controller's kernel: C translated (plant/ccode.py) from the Python functions a sample runs.
+"""The controller package's kernel: C translated (plant/ccode.py) from the Python functions a sample runs,
+the controller's and the sources' (the references and the pushes).
 
-Build-time only (fmus/build.py); no FMU imports it. The functions are the ones ``Controller.update``
-calls when it interprets: their text is the one source of both.
+Build-time only (fmus/build.py); no FMU imports it. The functions are the ones ``Controller.update``,
+``Reference.sample`` and ``PulseTrain.sample`` call when they interpret: their text is the one source of both.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import inspect
 from plant import kinematics
 from plant.ccode import PRELUDE, Signature, module_constants, translate
 
-from . import laws, nominal, observer
+from . import disturbance, laws, nominal, observer, trajectory
 
 A = "double*"
 # every function of a sample, callees first, with its parameters' C types and its local arrays
@@ -34,13 +35,16 @@ SIGNATURES = {
                                                  "z1", "z2", "e", "e_dot", "sigma", "f_prev", "bias_z2", "bias_ref",
                                                  "F", "s", "K_sgn", "tau_eta", "tau_cmd", "tau", "applied",
                                                  "acting", "command", "mean", "minv_acting"), 6)})),
+    "reference_sample": (trajectory, Signature({"wp": A, "t": "double", "out": A},
+                                               longs={"base", "n", "lo", "hi", "mid", "i"})),
+    "pulses_sample": (disturbance, Signature({"pulses": A, "n": "long", "t": "double", "out": A}, longs={"at", "dof"})),
 }
 
 
 def controller_source() -> str:
-    """C of the controller's kernel: ``sample`` and what it calls."""
+    """C of the controller package's kernel: ``sample`` and what it calls, ``reference_sample``, ``pulses_sample``."""
     modules = list(dict.fromkeys(m for m, _ in SIGNATURES.values()))
     source = "\n\n".join(inspect.getsource(getattr(m, name)) for name, (m, _) in SIGNATURES.items())
     body = translate(source, {name: sig for name, (_, sig) in SIGNATURES.items()}, module_constants(modules),
-                     exported=("sample",))
+                     exported=("sample", "reference_sample", "pulses_sample"))
     return PRELUDE + "\n" + body

@@ -3,14 +3,23 @@
 Each pulse acts on one DOF in the **body frame** (a stick pushes on the hull), with the shape
 A sin^2(pi (t - t0) / T) on [t0, t0 + T]: a push that builds up and releases in T seconds, with a
 bounded rate, as Assumption 2 asks of the disturbance.
+
+The arithmetic of a sample is :func:`pulses_sample`, in the subset of Python that plant/ccode.py
+translates to C: the controller's kernel runs it where it loads, the interpreter where it does not.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
+from array import array
 from dataclasses import dataclass
+from pathlib import Path
+
+from plant.native import ADDRESS, framed, load
 
 FORCES = ("X", "Y", "Z", "K", "M", "N")
+PULSE_FIELDS = 4  # a pulse in the train's array: t0, duration, dof, amplitude
 
 
 @dataclass(frozen=True)
@@ -30,18 +39,63 @@ class Pulse:
                 raise ValueError(f"{name}.{attr} = {getattr(self, attr)!r} is not finite")
         return self
 
-    def __call__(self, t: float) -> float:
-        x = (t - self.t0) / self.duration
-        return self.amplitude * math.sin(math.pi * x) ** 2 if 0.0 <= x <= 1.0 else 0.0
+
+def pulses_sample(pulses, n, t, out) -> None:
+    """The body-frame force and moment w at time ``t`` into out[0:6], from the ``n`` pulses of the array
+    ``pulses`` (PULSE_FIELDS numbers each), summed in their order."""
+    for j in range(6):
+        out[j] = 0.0
+    for k in range(n):
+        at = k * PULSE_FIELDS
+        x = (t - pulses[at]) / pulses[at + 1]
+        if 0.0 <= x and x <= 1.0:
+            dof = int(pulses[at + 2])
+            out[dof] = out[dof] + pulses[at + 3] * math.sin(math.pi * x) ** 2
 
 
 class PulseTrain:
-    def __init__(self, pulses):
+    """w(t) of the pulses with a nonzero amplitude. ``out``, a writable buffer of at least 6 doubles (an FMU's
+    variable table), is where :meth:`sample` writes; the kernel is bound to its address once."""
+
+    def __init__(self, pulses, out=None):
         self.pulses = [p.validate(f"pulse{i + 1}") for i, p in enumerate(pulses)]
-        self.active = [p for p in self.pulses if p.amplitude != 0.0]
+        active = [p for p in self.pulses if p.amplitude != 0.0]
+        self.train = array("d", [float(x) for p in active for x in (p.t0, p.duration, p.dof, p.amplitude)])
+        self.count = len(active)
+        self.out = array("d", [0.0] * 6) if out is None else out
+        self._bind()
+
+    def _bind(self) -> None:
+        library, self.kernel_notice = load(Path(__file__).parent, "controller")
+        self._kernel = None
+        if library is not None:
+            self._kernel, self._frame = framed(library, "pulses_sample", pulses=ADDRESS, n=ctypes.c_long,
+                                               t=ctypes.c_double, out=ADDRESS)
+            self._frame.pulses, self._frame.n = self.train.buffer_info()[0], self.count
+            self._frame.out = ctypes.addressof(ctypes.c_char.from_buffer(self.out))
+
+    # pickling (FMU state): the kernel is bound again when restored, to the buffer ``out`` is rebound to
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_frame", "out")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.out = array("d", [0.0] * 6)
+        self._bind()
+
+    def rebind(self, out) -> None:
+        """Write into ``out`` from now on (a restored FMU state's table)."""
+        self.out = out
+        self._bind()
+
+    def sample(self, t: float) -> None:
+        """w at time ``t`` into ``out``."""
+        if self._kernel is not None:
+            self._frame.t = t
+            self._kernel()
+        else:
+            pulses_sample(self.train, self.count, t, self.out)
 
     def __call__(self, t: float) -> list[float]:
-        w = [0.0] * 6
-        for p in self.active:
-            w[p.dof] += p(t)
-        return w
+        self.sample(t)
+        return list(self.out[:6])

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from plant.kinematics import SingularAttitudeError, rates, rotation, wrap_angle
-from plant.native import ADDRESS, address, function, load
+from plant.native import ADDRESS, address, framed, load
 
 from .nominal import NominalModel, nominal_bias
 from .observer import (
@@ -162,13 +162,24 @@ class Controller:
         library, self.kernel_notice = load(Path(__file__).parent, "controller")
         self._kernel = None
         if library is not None:
-            self._kernel = function(library, "sample", *[ADDRESS] * 7, ctypes.POINTER(ctypes.c_double))
-            self._addresses = [address(a) for a in (self._params, self._nominal_params, self.observer.params,
-                                                    self.observer.state, self._state)]
+            self._kernel, self._frame = framed(library, "sample", **dict.fromkeys(("p", "nm", "op", "os", "st", "inp",
+                                                                                  "out"), ADDRESS))
+            f = self._frame
+            f.p, f.nm, f.op, f.os, f.st, f.out = map(address, (self._params, self._nominal_params, self.observer.params,
+                                                               self.observer.state, self._state, self._out))
 
-    # pickling (FMU state): the kernel is bound again when restored
+    def attach(self, table, inputs: int, outputs: int, count: int) -> None:
+        """Sample from and into ``table``, a writable buffer of doubles (an FMU's variables): the inputs from
+        table[inputs:inputs + 30] (eta, nu, eta_d, eta_d_dot, eta_d_ddot) and the first ``count`` outputs
+        (offsets above) into table[outputs:outputs + count], with :meth:`sample_attached`."""
+        row = table[inputs:inputs + INPUTS]
+        self._attached = row, ctypes.addressof(ctypes.c_char.from_buffer(row)), table[outputs:outputs + count], \
+            memoryview(self._out)[:count]
+
+    # pickling (FMU state): the kernel is bound again when restored, and the table attached again by its owner
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_addresses")}
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("_kernel", "_frame", "_attached")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -208,22 +219,31 @@ class Controller:
         inputs = array("d", row)
         if len(inputs) != INPUTS:
             raise ValueError(f"a sample takes 6 numbers for each of {', '.join(INPUT_NAMES)}, not {len(inputs)} in all")
-        out = self._out
+        self._sample(inputs, address(inputs))
+        return self._out
+
+    def sample_attached(self) -> None:
+        """One sample from the attached table's inputs into its outputs (:meth:`attach`)."""
+        inputs, at, outputs, out = self._attached
+        self._sample(inputs, at)
+        outputs[:] = out
+
+    def _sample(self, inputs, at: int) -> None:
+        """One sample of the 30 doubles ``inputs``, at address ``at``, into the outputs' array."""
         try:
             if self._kernel is not None:
-                error = ctypes.c_double()
-                code = self._kernel(*self._addresses, address(inputs), address(out), ctypes.byref(error))
+                self._frame.inp = at
+                code = self._kernel()
                 if code == 1:
-                    raise SingularAttitudeError(error.value)
+                    raise SingularAttitudeError(self._frame.error_value)
                 if code == 2:
-                    raise InputNotFinite(int(error.value))
+                    raise InputNotFinite(int(self._frame.error_value))
             else:
                 obs = self.observer
-                sample(self._params, self._nominal_params, obs.params, obs.state, self._state, inputs, out)
+                sample(self._params, self._nominal_params, obs.params, obs.state, self._state, inputs, self._out)
         except InputNotFinite as bad:
             i = bad.args[0] // 6
             raise ValueError(f"input {INPUT_NAMES[i]} = {inputs[6 * i:6 * i + 6].tolist()} is not finite") from None
-        return out
 
 
 def sample(p, nm, op, os, st, inp, out) -> None:

@@ -4,14 +4,27 @@ Between waypoints (t_i, p_i) and (t_i+1, p_i+1) the profile is p_i + (p_i+1 - p_
 s = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = (t - t_i) / (t_i+1 - t_i): velocity and acceleration are zero
 at every waypoint, so consecutive segments join with continuous position, velocity and acceleration.
 Before the first waypoint and after the last the value is held.
+
+The arithmetic of a sample is :func:`reference_sample`, in the subset of Python that plant/ccode.py
+translates to C: the controller's kernel runs it where it loads, the interpreter where it does not.
 """
 
 from __future__ import annotations
 
-import bisect
+import ctypes
 import math
+from array import array
+from pathlib import Path
+
+from plant.native import ADDRESS, framed, load
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
+SLOTS = 8  # waypoints per DOF at most
+# the waypoints' array, per DOF: the count n, SLOTS times, SLOTS values (the unused ones 0)
+WAYPOINT_ROW = 1 + 2 * SLOTS
+REFERENCE_OUTPUTS = 18  # eta_d, eta_d_dot, eta_d_ddot
+# the closest two waypoints may be (s): the segment's second derivative divides by the square of its length
+MIN_SPACING = 1e-6
 
 # SPEC.md's default references: depth (m) and yaw (rad); the other DOF are held at 0.
 DEFAULT_WAYPOINTS = {
@@ -21,52 +34,109 @@ DEFAULT_WAYPOINTS = {
 }
 
 
-class WaypointProfile:
-    """One DOF's C2 reference from a list of (time, value) waypoints."""
+def checked_waypoints(waypoints, name: str = "profile") -> list[tuple[float, float]]:
+    """One DOF's (time, value) waypoints as floats: finite, times increasing by MIN_SPACING at least, 1 to SLOTS
+    of them."""
+    points = [(float(t), float(p)) for t, p in waypoints]
+    if not points:
+        raise ValueError(f"{name}: at least one waypoint is needed")
+    if len(points) > SLOTS:
+        raise ValueError(f"{name}: {len(points)} waypoints, at most {SLOTS} are taken")
+    for t, p in points:
+        if not (math.isfinite(t) and math.isfinite(p)):
+            raise ValueError(f"{name}: waypoint ({t!r}, {p!r}) is not finite")
+    for (t0, _), (t1, _) in zip(points, points[1:]):
+        if not t1 - t0 >= MIN_SPACING:
+            raise ValueError(f"{name}: waypoint times must increase by at least {MIN_SPACING:g} s, got {t0!r} then "
+                             f"{t1!r}")
+    return points
 
-    def __init__(self, waypoints, name: str = "profile"):
-        points = [(float(t), float(p)) for t, p in waypoints]
-        if not points:
-            raise ValueError(f"{name}: at least one waypoint is needed")
-        for t, p in points:
-            if not (math.isfinite(t) and math.isfinite(p)):
-                raise ValueError(f"{name}: waypoint ({t!r}, {p!r}) is not finite")
-        for (t0, _), (t1, _) in zip(points, points[1:]):
-            if not t1 > t0:
-                raise ValueError(f"{name}: waypoint times must increase, got {t0!r} then {t1!r}")
-        self.t = [t for t, _ in points]
-        self.p = [p for _, p in points]
 
-    def __call__(self, t: float) -> tuple[float, float, float]:
-        """Position, velocity and acceleration at time t."""
-        i = bisect.bisect_right(self.t, t) - 1
-        if i < 0 or i >= len(self.t) - 1:
-            return (self.p[0] if i < 0 else self.p[-1], 0.0, 0.0)
-        T = self.t[i + 1] - self.t[i]
-        tau = (t - self.t[i]) / T
-        dp = self.p[i + 1] - self.p[i]
-        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-        ds = 30 * tau**2 * (1 - tau) ** 2 / T
-        dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
-        return (self.p[i] + dp * s, dp * ds, dp * dds)
+def reference_sample(wp, t, out) -> None:
+    """eta_d, eta_d_dot, eta_d_ddot at time ``t`` into out[0:6], out[6:12], out[12:18], from the waypoints'
+    array ``wp`` (WAYPOINT_ROW numbers per DOF)."""
+    for d in range(6):
+        base = d * WAYPOINT_ROW
+        n = int(wp[base])
+        lo = 0
+        hi = n
+        while lo < hi:  # bisect.bisect_right over the times
+            mid = (lo + hi) // 2
+            if t < wp[base + 1 + mid]:
+                hi = mid
+            else:
+                lo = mid + 1
+        i = lo - 1
+        if i < 0 or i >= n - 1:
+            out[d] = wp[base + 1 + SLOTS] if i < 0 else wp[base + SLOTS + n]
+            out[6 + d] = 0.0
+            out[12 + d] = 0.0
+        else:
+            t0 = wp[base + 1 + i]
+            p0 = wp[base + 1 + SLOTS + i]
+            T = wp[base + 2 + i] - t0
+            tau = (t - t0) / T
+            dp = wp[base + 2 + SLOTS + i] - p0
+            s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+            ds = 30 * tau**2 * (1 - tau) ** 2 / T
+            dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2
+            out[d] = p0 + dp * s
+            out[6 + d] = dp * ds
+            out[12 + d] = dp * dds
 
 
 class Reference:
-    """Six waypoint profiles: eta_d, eta_d_dot, eta_d_ddot at time t."""
+    """Six waypoint profiles: eta_d, eta_d_dot, eta_d_ddot at time t.
 
-    def __init__(self, waypoints: dict | None = None):
+    ``out``, a writable buffer of at least 18 doubles (an FMU's variable table), is where :meth:`sample`
+    writes; the kernel is bound to its address once."""
+
+    def __init__(self, waypoints: dict | None = None, out=None):
         waypoints = DEFAULT_WAYPOINTS if waypoints is None else waypoints
         unknown = set(waypoints) - set(DOFS)
         if unknown:
             raise ValueError(f"unknown DOF {sorted(unknown)} in waypoints; DOF are {DOFS}")
-        self.profiles = [WaypointProfile(waypoints.get(d, [(0.0, 0.0)]), d) for d in DOFS]
-        # a DOF of one waypoint is held all along: its value is taken once, and only the others are evaluated
-        self._held = [p.p[0] for p in self.profiles]
-        self._moving = [(i, p) for i, p in enumerate(self.profiles) if len(p.t) > 1]
+        row = []
+        for d in DOFS:
+            points = checked_waypoints(waypoints.get(d, [(0.0, 0.0)]), d)
+            pad = [0.0] * (SLOTS - len(points))
+            row += [float(len(points)), *(t for t, _ in points), *pad, *(p for _, p in points), *pad]
+        self.waypoints = array("d", row)
+        self.out = array("d", [0.0] * REFERENCE_OUTPUTS) if out is None else out
+        self._bind()
+
+    def _bind(self) -> None:
+        library, self.kernel_notice = load(Path(__file__).parent, "controller")
+        self._kernel = None
+        if library is not None:
+            self._kernel, self._frame = framed(library, "reference_sample", wp=ADDRESS, t=ctypes.c_double, out=ADDRESS)
+            self._frame.wp = self.waypoints.buffer_info()[0]
+            self._frame.out = ctypes.addressof(ctypes.c_char.from_buffer(self.out))
+
+    # pickling (FMU state): the kernel is bound again when restored, to the buffer ``out`` is rebound to
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_frame", "out")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.out = array("d", [0.0] * REFERENCE_OUTPUTS)
+        self._bind()
+
+    def rebind(self, out) -> None:
+        """Write into ``out`` from now on (a restored FMU state's table)."""
+        self.out = out
+        self._bind()
+
+    def sample(self, t: float) -> None:
+        """eta_d, eta_d_dot, eta_d_ddot at time ``t`` into ``out``."""
+        if self._kernel is not None:
+            self._frame.t = t
+            self._kernel()
+        else:
+            reference_sample(self.waypoints, t, self.out)
 
     def __call__(self, t: float) -> tuple[list, list, list]:
         """eta_d, eta_d_dot, eta_d_ddot at time t (six floats each)."""
-        eta_d, eta_d_dot, eta_d_ddot = list(self._held), [0.0] * 6, [0.0] * 6
-        for i, profile in self._moving:
-            eta_d[i], eta_d_dot[i], eta_d_ddot[i] = profile(t)
-        return eta_d, eta_d_dot, eta_d_ddot
+        self.sample(t)
+        values = list(self.out[:REFERENCE_OUTPUTS])
+        return values[:6], values[6:12], values[12:18]

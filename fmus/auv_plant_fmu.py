@@ -16,12 +16,13 @@ FORCE_UNITS = ["N"] * 3 + ["N.m"] * 3
 ETA_UNITS = ["m"] * 3 + ["rad"] * 3
 NU_UNITS = ["m/s"] * 3 + ["rad/s"] * 3
 
-TAU = [f"tau.{d}" for d in DOF_FORCES]
-W = [f"w.{d}" for d in DOF_FORCES]
+# what a step reads and writes are tuples: the table finds a tuple's span once, a list it turns into one each time
+TAU = tuple(f"tau.{d}" for d in DOF_FORCES)
+W = tuple(f"w.{d}" for d in DOF_FORCES)
 OUT_ETA = [f"eta.{n}" for n in ETA]
 OUT_NU = [f"nu.{n}" for n in NU]
-OUT_Y = [f"y.{n}" for n in ETA + NU]
-OUT_TAU = [f"tau_applied.{d}" for d in DOF_FORCES]
+OUT_Y = tuple(f"y.{n}" for n in ETA + NU)
+OUT_TAU = tuple(f"tau_applied.{d}" for d in DOF_FORCES)
 OUT_STATE = tuple(OUT_ETA + OUT_NU)  # one span of the table: eta then nu
 ETA0 = [f"eta0.{n}" for n in ETA]
 NU0 = [f"nu0.{n}" for n in NU]
@@ -35,7 +36,7 @@ LAYOUT = [[f"thruster{i}.{a}" for a in THRUSTER_AXES] for i in range(1, MAX_THRU
 LAYOUT_UNITS = ["m"] * 3 + [None] * 3
 THRUST = [f"thruster{i}.thrust" for i in range(1, MAX_THRUSTERS + 1)]
 OUT_THRUST = {n: tuple(THRUST[:n]) for n in range(1, MAX_THRUSTERS + 1)}  # the first n, made once (a step's cost)
-OUT_VALID = [f"y_valid.{c}" for c in CHANNELS]
+OUT_VALID = tuple(f"y_valid.{c}" for c in CHANNELS)
 FAULT_FIELDS = ("mode", "t", "duration", "bias", "drift")
 FAULTS = [[f"fault.{c}.{f}" for f in FAULT_FIELDS] for c in CHANNELS]
 CHANNEL_UNITS = ETA_UNITS + NU_UNITS
@@ -255,6 +256,7 @@ class AuvPlant(TableSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.auv: Auv | None = None
+        self._spans = [slice(*self.v.span(names)) for names in (OUT_STATE, OUT_Y, OUT_TAU)]  # a step's writes
 
     def initialize(self):
         v = self.v
@@ -319,12 +321,13 @@ class AuvPlant(TableSlave):
         self._publish(h, t + h)
 
     def _publish(self, dt, t):
-        auv = self.auv
-        self.put(OUT_STATE, auv.x)
-        self.put(OUT_Y, auv.measure(dt, t))
+        auv, table = self.auv, self.v.array
+        state, y, tau = self._spans
+        table[state] = auv.x
+        table[y] = auv.measure(dt, t)
         if auv.measurement.faults:
             self.put(OUT_VALID, auv.measurement.valid)
-        self.put(OUT_TAU, auv.tau_applied)
+        table[tau] = auv.tau_applied
         if auv.thruster_state is not None:
             thrust = auv.thruster_state.thrust
             self.put(OUT_THRUST[len(thrust)], thrust)

@@ -146,15 +146,16 @@ def compile_loader(out: Path, real_binary: str, libpython: str, soname: str, fmi
     return out
 
 
-# The models' compiled kernels: the module that loads each (the kernel goes into its folder in the bundle),
+# The models' compiled kernels: the modules that load each (the kernel goes into its folder in the bundle),
 # its name, and the function of the tree's own code that writes its C (plant/ccode.py translates the models'
 # Python). IEEE double as the interpreter computes it: no fast-math, no FMA contraction, and libm's own sin,
-# cos, tan, exp, log and fmod rather than the compiler's folded or fused (sincos) versions.
-KERNELS = (("plant.auv", "plant", "plant.ccode:plant_source"),
-           ("controller.laws", "controller", "controller.ccode:controller_source"))
+# cos, tan, exp, log, fmod and pow rather than the compiler's folded or fused (sincos) versions.
+KERNELS = ((("plant.auv",), "plant", "plant.ccode:plant_source"),
+           (("controller.laws", "controller.trajectory", "controller.disturbance"), "controller",
+            "controller.ccode:controller_source"))
 KERNEL_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-ffp-contract=off", "-fno-fast-math",
                 "-fno-builtin-sin", "-fno-builtin-cos", "-fno-builtin-tan", "-fno-builtin-exp", "-fno-builtin-log",
-                "-fno-builtin-fmod")
+                "-fno-builtin-fmod", "-fno-builtin-pow")
 
 
 def kernel_sources(root: str | Path = ROOT) -> dict[str, str]:
@@ -281,8 +282,8 @@ and nothing else. Build identity {html.escape(root.get("guid") or root.get("inst
 def build_one(recipe: FmuRecipe, out: Path, root: Path = ROOT, fmi: FmiVersion = FMI2,
               kernels: dict[str, Path] | None = None) -> Path:
     """Build one FMU; ``kernels`` (compile_kernels) go inside it beside the modules that load them."""
-    beside = {module: {kernels[name].name: kernels[name].read_bytes()} for module, name, _ in KERNELS
-              if name in (kernels or {})}
+    beside = {module: {kernels[name].name: kernels[name].read_bytes()} for modules, name, _ in KERNELS
+              for module in modules if name in (kernels or {})}
     bundle = collect([recipe.shell, f"fmus.{fmi.adapter}"], root, recipe.name, beside)
     script = f"{bundle.package}_fmu"
     binaries = runtime_binaries(fmi)

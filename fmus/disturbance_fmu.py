@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from controller.disturbance import FORCES, Pulse, PulseTrain
 from fmus.table import TableSlave, Variable, vector
+from plant.native import forced
 
 SLOTS = 10
 OUT = [f"w.{f}" for f in FORCES]
 
+# the outputs first: the table's first 6 doubles are where the train writes
 VARIABLES = tuple(
     vector(OUT, "output", ["N"] * 3 + ["N.m"] * 3, "body-frame disturbance")
     + [
@@ -41,17 +43,23 @@ t0_i = <code>pulse&lt;i&gt;.t0</code> and T_i = <code>pulse&lt;i&gt;.duration</c
 (continuous with its first derivative). The outputs at the end of each step are the values at that time.</p>
 """
 
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.train: PulseTrain | None = None
+
     def initialize(self):
         # every slot is validated under its own name; a zero amplitude just contributes nothing
         self.train = PulseTrain(
-            Pulse(self.v[f"pulse{i}.t0"], self.v[f"pulse{i}.duration"], int(self.v[f"pulse{i}.dof"]),
-                  self.v[f"pulse{i}.amplitude"])
-            for i in range(1, SLOTS + 1)
-        )
-        self._publish(self.start_time)
+            (Pulse(self.v[f"pulse{i}.t0"], self.v[f"pulse{i}.duration"], int(self.v[f"pulse{i}.dof"]),
+                   self.v[f"pulse{i}.amplitude"]) for i in range(1, SLOTS + 1)),
+            out=self.v.doubles)
+        if self.train.kernel_notice:
+            self.report(self.train.kernel_notice, "ok" if forced() else "warning")
+        self.train.sample(self.start_time)
 
     def step(self, t, h):
-        self._publish(t + h)
+        self.train.sample(t + h)
 
-    def _publish(self, t):
-        self.put(OUT, self.train(t))
+    def restored(self):
+        if self.train is not None:
+            self.train.rebind(self.v.doubles)

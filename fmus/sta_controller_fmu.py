@@ -286,8 +286,19 @@ class StaController(TableSlave):
             controlled=controlled, tau_max=tuple(self.get(names("tau_max", FORCES))), Ts=Ts, delay=int(v["delay"]),
             actuator_tau=float(v["actuator.tau"]),
         )
+        self._attach()
         if self.controller.kernel_notice:
             self.report(self.controller.kernel_notice, "ok" if forced() else "warning")
+
+    def _attach(self) -> None:
+        """The controller samples straight from and into this instance's table: both rows are spans of it."""
+        spans = [self.v.span(row) for row in (INPUT_ROW, OUTPUT_ROW)]
+        (first_in, _), (first_out, end_out) = spans
+        self.controller.attach(self.v.doubles, first_in, first_out, end_out - first_out)
+
+    def restored(self):
+        if self.controller is not None:
+            self._attach()
 
     def gains(self) -> Gains:
         v = self.v
@@ -305,5 +316,4 @@ class StaController(TableSlave):
         if abs(h - Ts) > STEP_TOLERANCE * Ts:
             raise ValueError(f"communication step {h!r} s does not match the sample time Ts = {Ts!r} s")
         self.unsampled = 0.0
-        out = self.controller.compute(self.get(INPUT_ROW))
-        self.put(OUTPUT_ROW, out[:len(OUTPUT_ROW)])
+        self.controller.sample_attached()

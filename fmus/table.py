@@ -137,6 +137,10 @@ class Values(MutableMapping):
             self._access = (ctypes.c_ubyte * n).from_address(base + n * ctypes.sizeof(ctypes.c_double))
         else:
             self._values, self._access = (ctypes.c_double * n)(), (ctypes.c_ubyte * n)()
+        # the doubles as a buffer, for a model's kernel to write its outputs into (value reference = index), and as
+        # the ctypes array, whose slices a model's step writes lists into
+        self.doubles = memoryview(self._values).cast("B").cast("d")
+        self.array = self._values
         self._index = {name: (vr, _CASTS[kind]) for vr, (name, kind, _) in enumerate(rows)}
         self._rows = rows
         # names -> the value references they span, if contiguous Reals
@@ -176,6 +180,14 @@ class Values(MutableMapping):
             contiguous = bool(vrs) and all(cast is None and vr == first + i for i, (vr, cast) in enumerate(vrs))
             span = self._slices[names] = (first, first + len(vrs)) if contiguous else None
             return span
+
+    def span(self, names) -> tuple[int, int]:
+        """The value references [first, end) that ``names`` occupy, Reals in table order with none between."""
+        names = tuple(names)
+        span = self._span(names)
+        if span is None:
+            raise ValueError(f"{names[0]} ... {names[-1]} are not one span of Reals in the table")
+        return span
 
     def read(self, names) -> list:
         """The values of ``names``, in order."""
@@ -264,6 +276,9 @@ class TableSlave:
 
     def step(self, t: float, h: float) -> None:
         raise NotImplementedError
+
+    def restored(self) -> None:
+        """Bind what a restored FMU state's model objects write to this instance's table (setFMUState)."""
 
     # -- helpers for models ----------------------------------------------------------------------------
     def get(self, names) -> list:
@@ -407,6 +422,7 @@ class TableSlave:
             self.v.update(restored.pop("v"))
             for name, value in restored.items():
                 setattr(self, name, value)
+            self.restored()
         except BaseException as err:  # a host's Ctrl-C too: nothing may cross FMI
             self._refuse("setFMUState", err)
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from controller.trajectory import DEFAULT_WAYPOINTS, DOFS, Reference
+from controller.trajectory import DEFAULT_WAYPOINTS, DOFS, SLOTS, Reference
 from fmus.table import TableSlave, Variable, vector
+from plant.native import forced
 
-SLOTS = 8  # waypoints per DOF
 POSE_UNITS = dict(zip(DOFS, ["m"] * 3 + ["rad"] * 3))
 OUT = {"eta_d": "", "eta_d_dot": "/s", "eta_d_ddot": "/s2"}
-OUTPUTS = tuple(f"{key}.{d}" for key in OUT for d in DOFS)  # one span of the table, written at once
 
 
 def _waypoint_rows():
@@ -23,6 +22,7 @@ def _waypoint_rows():
     return rows
 
 
+# the outputs first, in the reference's order: the table's first 18 doubles are where it writes
 VARIABLES = tuple(
     [row for key, suffix in OUT.items()
      for row in vector([f"{key}.{d}" for d in DOFS], "output", [POSE_UNITS[d] + suffix for d in DOFS], key)]
@@ -41,7 +41,7 @@ class Trajectory(TableSlave):
 source for the controller's <code>eta_d.*</code>, <code>eta_d_dot.*</code> and <code>eta_d_ddot.*</code>
 inputs (earth frame: m, m/s, m/s<sup>2</sup> on x y z; rad, rad/s, rad/s<sup>2</sup> on phi theta psi). Per DOF,
 <code>&lt;dof&gt;.n</code> waypoints (t<sub>i</sub>, p<sub>i</sub>) = (<code>&lt;dof&gt;.t&lt;i&gt;</code>,
-<code>&lt;dof&gt;.p&lt;i&gt;</code>), times increasing, joined by minimum-jerk segments:</p>
+<code>&lt;dof&gt;.p&lt;i&gt;</code>), times increasing by 1 us at least, joined by minimum-jerk segments:</p>
 <pre>
 eta_d(t) = p_i + (p_i+1 - p_i) s(tau),   s = 10 tau^3 - 15 tau^4 + 6 tau^5,   tau = (t - t_i) / (t_i+1 - t_i)
 </pre>
@@ -50,6 +50,10 @@ reference is twice continuously differentiable. Before the first waypoint and af
 held. The outputs at the end of each step are the values at that time.</p>
 """
 
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.reference: Reference | None = None
+
     def initialize(self):
         waypoints = {}
         for d in DOFS:
@@ -57,12 +61,14 @@ held. The outputs at the end of each step are the values at that time.</p>
             if not 1 <= n <= SLOTS:
                 raise ValueError(f"parameter {d}.n = {n} must be 1..{SLOTS}")
             waypoints[d] = [(self.v[f"{d}.t{i}"], self.v[f"{d}.p{i}"]) for i in range(1, n + 1)]
-        self.reference = Reference(waypoints)
-        self._publish(self.start_time)
+        self.reference = Reference(waypoints, out=self.v.doubles)
+        if self.reference.kernel_notice:
+            self.report(self.reference.kernel_notice, "ok" if forced() else "warning")
+        self.reference.sample(self.start_time)
 
     def step(self, t, h):
-        self._publish(t + h)
+        self.reference.sample(t + h)
 
-    def _publish(self, t):
-        eta_d, eta_d_dot, eta_d_ddot = self.reference(t)
-        self.put(OUTPUTS, eta_d + eta_d_dot + eta_d_ddot)
+    def restored(self):
+        if self.reference is not None:
+            self.reference.rebind(self.v.doubles)

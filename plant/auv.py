@@ -14,9 +14,9 @@ from pathlib import Path
 from . import thrusters as _thrusters
 from .current import Current, CurrentState
 from .inertia import inverse, mass_matrix_rows
-from .kinematics import THETA_MAX, SingularAttitudeError, rotation_rows
+from .kinematics import THETA_MAX, SingularAttitudeError, down_row, rotation_rows
 from .latency import DelayLine
-from .native import ADDRESS, address, function, load
+from .native import ADDRESS, address, framed, load
 from .parameters import LINEAR_DAMPING, QUADRATIC_DAMPING, Vehicle
 from .sensors import Measurement, Sensors
 from .tether import Tether
@@ -297,17 +297,19 @@ def native_advance(library: ctypes.PyDLL, vehicle: Vehicle, B: float, scale, pay
     numbers = [float(c) for row in (*M, *inverse(M)) for c in row]
     numbers += model_constants(vehicle, B, scale, payload, tension).values()
     k = array("d", numbers)
-    thruster_types = (ADDRESS, ADDRESS, ADDRESS, ctypes.c_double, ADDRESS) if thrusters else ()
-    kernel = function(library, plant_variant(bool(tension), current, thrusters), ADDRESS, ADDRESS, ADDRESS,
-                      ctypes.c_long, ctypes.c_double, *thruster_types, ADDRESS, ctypes.POINTER(ctypes.c_double))
+    A = ADDRESS
+    thruster_fields = dict(tau=A, tp=A, ts=A, t=ctypes.c_double, applied=A) if thrusters else {}
+    kernel, frame = framed(library, plant_variant(bool(tension), current, thrusters), k=A, state=A, force=A,
+                           n=ctypes.c_long, h=ctypes.c_double, **thruster_fields, out=A)
     sizes = len(STATE), 8 if current else 6
-    out, error = array("d", [0.0] * len(STATE)), ctypes.c_double()
-    constants, results = address(k), address(out)
+    out = array("d", [0.0] * len(STATE))
+    frame.k, frame.out = address(k), address(out)
 
     def arrays(state, force):
+        if (len(state), len(force)) != sizes:  # the kernel reads exactly these many
+            raise ValueError(f"state and force of {len(state)} and {len(force)} numbers: the model takes {sizes}")
         x, f = array("d", state), array("d", force)
-        if (len(x), len(f)) != sizes:  # the kernel reads exactly these many
-            raise ValueError(f"state and force of {len(x)} and {len(f)} numbers: the model takes {sizes}")
+        frame.state, frame.force = x.buffer_info()[0], f.buffer_info()[0]
         return x, f
 
     if thrusters:
@@ -317,15 +319,19 @@ def native_advance(library: ctypes.PyDLL, vehicle: Vehicle, B: float, scale, pay
             if len(u) != 6 or len(ts) != _thrusters.STATE_SIZE or len(applied) != 6:
                 raise ValueError(f"tau, thruster state and applied force of {len(u)}, {len(ts)} and {len(applied)} "
                                  f"numbers: the model takes 6, {_thrusters.STATE_SIZE} and 6")
-            if kernel(constants, address(x), address(f), n, h, address(u), address(tp), address(ts), t,
-                      address(applied), results, ctypes.byref(error)):
-                raise SingularAttitudeError(error.value)
+            frame.n, frame.h, frame.tau, frame.tp, frame.ts, frame.t, frame.applied = \
+                n, h, address(u), address(tp), address(ts), t, address(applied)
+            if kernel():
+                raise SingularAttitudeError(frame.error_value)
             return out.tolist()
     else:
         def advance(state, force, n, h):
-            x, f = arrays(state, force)
-            if kernel(constants, address(x), address(f), n, h, results, ctypes.byref(error)):
-                raise SingularAttitudeError(error.value)
+            if (len(state), len(force)) != sizes:  # the kernel reads exactly these many
+                raise ValueError(f"state and force of {len(state)} and {len(force)} numbers: the model takes {sizes}")
+            x, f = array("d", state), array("d", force)  # alive until the kernel has read them
+            frame.state, frame.force, frame.n, frame.h = x.buffer_info()[0], f.buffer_info()[0], n, h
+            if kernel():
+                raise SingularAttitudeError(frame.error_value)
             return out.tolist()
 
     advance.constants = k  # kept alive with the function that reads it
@@ -351,6 +357,7 @@ class Auv:
         if not (h > 0.0 and math.isfinite(h)):
             raise ValueError(f"parameter h = {h!r} (internal RK4 step) must be > 0")
         self.h = h
+        self._substeps = (None, 0, 0.0)  # (dt, n, dt / n) of the last step
         self.x = [float(a) for a in (*eta0, *nu0)]
         _check_finite(dict(zip([f"eta0.{n}" for n in ETA] + [f"nu0.{n}" for n in NU], self.x)))
         if not abs(self.x[4]) < THETA_MAX:  # an initial pitch at the singularity
@@ -401,7 +408,7 @@ class Auv:
     def payload_depth(self, eta) -> float:
         """Depth the payload would have at the end of the taut rope."""
         rx, ry, rz = self.physics.payload.r
-        down = rotation_rows(eta[3], eta[4], eta[5])[2]
+        down = down_row(eta[3], eta[4])
         return eta[2] + down[0] * rx + down[1] * ry + down[2] * rz + self.physics.payload.L
 
     def rope_tension(self, payload_depth: float) -> float:
@@ -415,16 +422,19 @@ class Auv:
         if not math.isfinite(sum(tau) + sum(w)):  # a NaN or an infinity carries into the sum (an overflow too)
             for names, values in ((_TAU, tau), (_W, w)):
                 _check_finite(dict(zip(names, values)))
-        commanded = [min(max(float(c), -m), m) for c, m in zip(self.commanded.push(tau), self.limits)]
+        # min(max(c, -m), m) without the calls (c is finite, m > 0)
+        commanded = [-m if c < -m else m if c > m else float(c) for c, m in zip(self.commanded.push(tau), self.limits)]
         w = [float(d) for d in w]
         if self.tether is not None:
             w = [d + f for d, f in zip(w, self.tether.force(self.x))]
-        ratio = dt / self.h
-        if not ratio <= MAX_SUBSTEPS:
-            raise ValueError(f"a step of {dt!r} s would need {ratio:.3g} RK4 sub-steps of h = {self.h!r} s; "
-                             f"at most {MAX_SUBSTEPS} are taken per step (raise h or shorten the step)")
-        n = max(1, math.ceil(ratio - 1e-9))
-        h = dt / n
+        if dt != self._substeps[0]:  # the sub-steps of a step of dt: a host's steps are mostly of one length
+            ratio = dt / self.h
+            if not ratio <= MAX_SUBSTEPS:
+                raise ValueError(f"a step of {dt!r} s would need {ratio:.3g} RK4 sub-steps of h = {self.h!r} s; "
+                                 f"at most {MAX_SUBSTEPS} are taken per step (raise h or shorten the step)")
+            n = max(1, math.ceil(ratio - 1e-9))
+            self._substeps = dt, n, dt / n
+        _, n, h = self._substeps
         x, flow = self.x, []
         if self.current is not None:  # held over the step; integrated in the velocity relative to the water
             flow = list(self.current.velocity())

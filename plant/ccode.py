@@ -7,7 +7,8 @@ does); ``+=``-style updates; ``if``/``elif``/``else``; ``for i in range(...)``; 
 ``and``/``or``/``not``; single comparisons; ``raise E(value)`` (returned as an error code with the
 value); calls of other kernel functions and of ``abs``, ``min``, ``max`` (two arguments, with Python's
 choice of the first on ties and NaN), ``round`` (of a finite float, its integer used as a number) and
-``math.sqrt/cos/sin/tan/exp/log/fmod/copysign/isfinite`` (the libm the interpreter calls); ``//`` of integers
+``math.sqrt/cos/sin/tan/exp/log/fmod/copysign/isfinite`` (the libm the interpreter calls); ``**`` of floats
+(libm's ``pow``, which CPython's float power calls: a negative base only to an integer power); ``//`` of integers
 (floored, as Python's); ``& | ^ >> <<`` of non-negative integers that stay below 2**32. Anything else is
 refused with its line, never guessed.
 
@@ -132,6 +133,8 @@ class _Function:
                 return f"((double){a} / (double){b})"
             if isinstance(node.op, ast.Mod):
                 return f"py_mod({a}, {b})"
+            if isinstance(node.op, ast.Pow):  # CPython's float ** calls libm's pow (a base < 0 only to an integer)
+                return f"pow((double){a}, (double){b})"
             if isinstance(node.op, ast.FloorDiv):
                 if not (self.integer(node.left) and self.integer(node.right)):
                     self.fail(node, "// of something other than integers")
@@ -140,7 +143,7 @@ class _Function:
                 if not (self.integer(node.left) and self.integer(node.right)):
                     self.fail(node, "a bitwise operator on something other than integers")
                 return f"({a} {_BITWISE[type(node.op)]} {b})"
-            self.fail(node, "an operator outside + - * / %")
+            self.fail(node, "an operator outside + - * / % **")
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.USub):
                 return f"(-{self.expr(node.operand)})"
@@ -336,17 +339,31 @@ def translate(source: str, signatures: dict[str, Signature], names: dict[str, st
               exported: tuple[str, ...] = ()) -> str:
     """C for the functions of ``source`` named in ``signatures`` (each returns 0, or an error code with
     ``*error_value`` set). ``names`` maps Python names to C expressions (constants read from a parameter
-    array); the functions in ``exported`` are visible outside the library, the others static."""
+    array); the functions in ``exported`` are called from outside the library through their frames (:func:`frame`),
+    and nothing else is visible."""
     tree = ast.parse(source)
     functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
     missing = set(signatures) - set(functions)
     if missing:
         raise Untranslatable(f"no function {sorted(missing)} in the source")
     translated = {name: _Function(functions[name], sig, names or {}, signatures) for name, sig in signatures.items()}
-    prefixes = {name: "__attribute__((visibility(\"default\"))) " if name in exported else "static "
-                for name in signatures}
-    prototypes = [f"{f.prototype(prefixes[name])};" for name, f in translated.items()]
-    return "\n".join(prototypes + [""] + [f.c(prefixes[name]) for name, f in translated.items()])
+    prototypes = [f"{f.prototype('static ')};" for f in translated.values()]
+    if any(signatures[name].result != "code" for name in exported):
+        raise Untranslatable("an exported function returns a code (its frame holds the error value)")
+    frames = [frame(name, signatures[name]) for name in exported]
+    return "\n".join(prototypes + [""] + [f.c("static ") for f in translated.values()] + frames)
+
+
+def frame(name: str, sig: Signature) -> str:
+    """C of ``name``'s frame entry point, ``<name>_frame``: one argument, a structure of the parameters in their
+    order (8-byte fields on the platforms we build for) with the error value after them, which the caller fills
+    and reads (plant/native.py, framed). ctypes converts each argument of a call anew, about 0.4 us apiece; a
+    call with one address costs about as much as one argument."""
+    fields = "".join(f" {kind} {param};" for param, kind in sig.params.items())
+    args = ", ".join([*(f"f->{param}" for param in sig.params), "&f->error_value"])
+    return (f"struct {name}_frame {{{fields} double error_value; }};\n"
+            f"__attribute__((visibility(\"default\"))) int {name}_frame(struct {name}_frame *f) "
+            f"{{ return {name}({args}); }}\n")
 
 
 # -- the plant's kernel: the RK4 advance of plant/auv.py, one C function per variant of its text --------------

@@ -63,6 +63,12 @@ def rotation_rows(phi: float, theta: float, psi: float) -> tuple:
     return _rows(R)
 
 
+def down_row(phi: float, theta: float) -> tuple:
+    """J1's third row (:func:`rotation`'s R[6..8]): the earth's down axis in body axes, with the same bits."""
+    cth = math.cos(theta)
+    return -math.sin(theta), cth * math.sin(phi), cth * math.cos(phi)
+
+
 def rate_rows(phi: float, theta: float) -> tuple:
     """J2 (:func:`rates`) as three row tuples."""
     T = [0.0] * 9

@@ -15,6 +15,7 @@ import os
 import platform
 import sys
 from array import array
+from functools import partial
 from pathlib import Path
 
 PURE_PYTHON = "AUV_COSIM_PURE_PYTHON"
@@ -49,13 +50,17 @@ def load(folder: str | Path, kernel: str) -> tuple[ctypes.PyDLL | None, str]:
     return _loaded[path]
 
 
-def function(library: ctypes.PyDLL, name: str, *argtypes):
-    """The kernel's C function ``name`` (int result: 0, or an error code). An array argument is passed as
-    the address of an ``array('d')`` (:func:`address`): cheaper to fill and read than a ctypes array."""
-    f = getattr(library, name)
-    f.argtypes = argtypes
-    f.restype = ctypes.c_int
-    return f
+def framed(library: ctypes.PyDLL, name: str, **fields):
+    """(call, frame): the kernel's C function ``name`` through its frame entry point (plant/ccode.py, frame).
+    ``fields`` are its parameters' ctypes types in the C function's order (an array's address as ADDRESS); the
+    caller sets them on ``frame`` by name, calls ``call()`` (0, or an error code) and reads ``frame.error_value``
+    after an error. The fields that do not change from call to call are set once. An array argument is the
+    address of an ``array('d')`` (:func:`address`): cheaper to fill and read than a ctypes array."""
+    entry = getattr(library, f"{name}_frame")
+    entry.argtypes, entry.restype = [ctypes.c_void_p], ctypes.c_int
+    frame = type(f"{name}_frame", (ctypes.Structure,),
+                 {"_fields_": [*fields.items(), ("error_value", ctypes.c_double)]})()
+    return partial(entry, ctypes.addressof(frame)), frame
 
 
 def address(values: array) -> int:

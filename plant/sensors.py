@@ -28,7 +28,7 @@ from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
-from .native import ADDRESS, address, function, load
+from .native import ADDRESS, address, framed, load
 
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 UNMEASURED = ("x", "y", "u", "v")  # no DVL, no camera positioning: sense() zeroes y[0], y[1], y[6], y[7]
@@ -198,20 +198,21 @@ def native_sense(library, mt: array, sigma: array, bias: array, resolution: arra
                  heave_tau: float):
     """sense_drawn() as the compiled kernel over a Measurement's arrays, which it is bound to once: the function
     it returns takes the true state and the time since the last sample (the same bits as the interpreter)."""
-    kernel = function(library, "sense_drawn", ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ADDRESS, ctypes.c_long,
-                      ADDRESS, ctypes.c_double, ctypes.c_double, ADDRESS, ADDRESS)
-    noise, y, error = array("d", [0.0] * 12), array("d", [0.0] * 12), ctypes.c_double()
-    at_mt, at_noise, at_sigma, at_bias, at_resolution, at_state, at_y = map(address, (mt, noise, sigma, bias,
-                                                                                  resolution, state, y))
-    code, failed = int(chain), ctypes.byref(error)
+    A = ADDRESS
+    kernel, frame = framed(library, "sense_drawn", mt=A, x=A, noise=A, sigma=A, bias=A, resolution=A,
+                           chain=ctypes.c_long, state=A, dt=ctypes.c_double, heave_tau=ctypes.c_double, y=A)
+    noise, y = array("d", [0.0] * 12), array("d", [0.0] * 12)
+    frame.mt, frame.noise, frame.sigma, frame.bias, frame.resolution, frame.state, frame.y = map(
+        address, (mt, noise, sigma, bias, resolution, state, y))
+    frame.chain, frame.heave_tau = int(chain), heave_tau
 
     def compiled(x, dt: float) -> list[float]:
         xs = array("d", x)
         if len(xs) != 12:  # the kernel reads exactly these many
             raise ValueError(f"the sensors take 12 channels, not {len(xs)}")
-        if kernel(at_mt, address(xs), at_noise, at_sigma, at_bias, at_resolution, code, at_state, dt, heave_tau,
-                  at_y, failed):
-            raise OverflowError(error.value)
+        frame.x, frame.dt = address(xs), dt
+        if kernel():
+            raise OverflowError(frame.error_value)
         return y.tolist()
 
     compiled.arrays = mt, noise, sigma, bias, resolution, state, y  # kept alive with the function that writes them

@@ -418,7 +418,7 @@ def test_pulses_and_references_refuse_bad_values_by_name():
     with pytest.raises(ValueError) as err:
         Reference({"z": [(0.0, 0.2)], "rudder": [(0.0, 1.0)]})
     assert str(err.value) == "unknown DOF ['rudder'] in waypoints; DOF are ('x', 'y', 'z', 'phi', 'theta', 'psi')"
-    with pytest.raises(ValueError, match=r"^psi: waypoint times must increase, got 2.0 then 1.0$"):
+    with pytest.raises(ValueError, match=r"^psi: waypoint times must increase by at least 1e-06 s, got 2.0 then 1.0$"):
         Reference({"psi": [(2.0, 0.0), (1.0, 0.5)]})
     held = Reference({"z": [(0.0, 0.7)]})
     assert [list(v) for v in held(3.0)] == [[0.0, 0.0, 0.7, 0.0, 0.0, 0.0], [0.0] * 6, [0.0] * 6]

@@ -179,3 +179,12 @@ def test_the_payload_hangs_a_rope_length_below_its_attachment_point_at_any_attit
     expected = 0.4 + (Rzyx(0.3, -0.2, 1.0) @ r)[2] + L
     print(f"payload depth {depth:.12f} m, expected {expected:.12f} m")
     assert depth == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_down_axis_is_the_rotations_third_row_to_the_bit():
+    """The payload's depth reads J1's third row alone (plant.kinematics.down_row): the bits of the full rotation."""
+    from plant.kinematics import down_row, rotation_rows
+
+    rng = np.random.default_rng(7)
+    for phi, theta, psi in rng.uniform(-4.0, 4.0, size=(500, 3)):
+        assert [x.hex() for x in down_row(phi, theta)] == [x.hex() for x in rotation_rows(phi, theta, psi)[2]]

@@ -18,7 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from controller import laws
+from controller import disturbance, laws, trajectory
+from controller.disturbance import Pulse, PulseTrain
 from controller.laws import LAWS, Controller, Gains
 from controller.observer import SCHEMES, StaObserver
 from cosim.api import run
@@ -56,8 +57,8 @@ def plant_kernel(kernels):
 def compiled(kernels, plant_kernel, monkeypatch):
     """The models load their kernels from ``kernels`` (not the tree, where none may be installed)."""
     monkeypatch.delenv(native.PURE_PYTHON, raising=False)
-    monkeypatch.setattr(laws, "load", lambda folder, name: native.load(kernels, name))
-    monkeypatch.setattr(sensors, "load", lambda folder, name: native.load(kernels, name))
+    for module in (laws, sensors, trajectory, disturbance):
+        monkeypatch.setattr(module, "load", lambda folder, name: native.load(kernels, name))
     return plant_kernel
 
 
@@ -270,6 +271,65 @@ def test_the_controller_kernel_stops_at_the_singular_pitch_as_the_interpreter_do
     assert messages[0] == messages[1]
 
 
+def _spaced(times) -> bool:
+    return all(b - a >= trajectory.MIN_SPACING for a, b in zip(times, times[1:]))
+
+
+waypoint_times = st.lists(st.floats(-5.0, 80.0, allow_nan=False), min_size=1, max_size=trajectory.SLOTS,
+                          unique=True).map(sorted).filter(_spaced)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])  # set each time
+@given(times=st.lists(waypoint_times, min_size=6, max_size=6), values=st.lists(finite, min_size=48, max_size=48),
+       at=st.lists(st.floats(-10.0, 90.0, allow_nan=False), min_size=1, max_size=30))
+def test_the_references_in_the_controller_kernel_give_the_interpreted_bits(compiled, monkeypatch, times, values, at):
+    """Random waypoints (one to SLOTS per DOF), sampled before, between, on and after them."""
+    waypoints = {d: [(t, values[8 * i + j]) for j, t in enumerate(ts)]
+                 for i, (d, ts) in enumerate(zip(trajectory.DOFS, times))}
+    at = at + [t for ts in times for t in ts]
+    runs = []
+    for forced in ("", "1"):
+        monkeypatch.setenv(native.PURE_PYTHON, forced)
+        reference = trajectory.Reference(waypoints)
+        assert (reference._kernel is None) == (forced == "1")
+        runs.append([bits(v) for t in at for v in reference(t)])
+    assert runs[0] == runs[1]
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pulses=st.lists(st.tuples(st.floats(-5.0, 60.0), st.floats(1e-3, 10.0), st.integers(0, 5),
+                                 st.one_of(st.just(0.0), st.floats(-50.0, 50.0))), max_size=10),
+       at=st.lists(st.floats(-10.0, 80.0, allow_nan=False), min_size=1, max_size=30))
+def test_the_pushes_in_the_controller_kernel_give_the_interpreted_bits(compiled, monkeypatch, pulses, at):
+    """Random trains, overlapping on one axis or not, sampled inside, outside and on their edges."""
+    at = at + [t for t0, duration, _, _ in pulses for t in (t0, t0 + duration)]
+    runs = []
+    for forced in ("", "1"):
+        monkeypatch.setenv(native.PURE_PYTHON, forced)
+        train = PulseTrain(Pulse(*p) for p in pulses)
+        assert (train._kernel is None) == (forced == "1")
+        runs.append([bits(train(t)) for t in at])
+    assert runs[0] == runs[1]
+
+
+def test_the_sources_write_into_the_buffer_they_are_given_and_are_rebound_when_restored(compiled, monkeypatch):
+    """An FMU's table is the sources' output: each mode writes there, and a pickled source is rebound to a new one."""
+    for forced in ("", "1"):
+        monkeypatch.setenv(native.PURE_PYTHON, forced)
+        for source, count in ((trajectory.Reference(), 18), (PulseTrain([Pulse(1.0, 2.0, 2, 3.0)]), 6)):
+            table = memoryview(array("d", [7.0] * (count + 2)))
+            source.rebind(table)
+            source.sample(2.0)
+            mine = source(2.0)
+            expected = [x for group in mine for x in group] if count == 18 else mine
+            assert table.tolist() == expected + [7.0, 7.0]
+            restored = pickle.loads(pickle.dumps(source))
+            other = memoryview(array("d", [7.0] * (count + 2)))
+            restored.rebind(other)
+            restored.sample(2.0)
+            assert other.tolist() == table.tolist()
+
+
 def test_the_environment_variable_forces_the_interpreter_with_one_notice_per_model(monkeypatch, compiled):
     monkeypatch.setenv(native.PURE_PYTHON, "1")
     assert native.load(Path(), "plant") == (None, "AUV_COSIM_PURE_PYTHON=1 asks for the interpreted models")
@@ -327,11 +387,12 @@ def test_the_tanks_conditions_give_the_same_bytes_compiled_and_interpreted(fmus,
 
 
 def test_the_fmus_carry_their_kernels(fmus):
-    for name, kernel in (("AuvPlant", "plant"), ("StaController", "controller")):
+    """Each FMU the kernel of the package its model is in, and no other."""
+    for name, kernel in (("AuvPlant", "plant"), ("StaController", "controller"), ("Trajectory", "controller"),
+                         ("Disturbance", "controller")):
         with zipfile.ZipFile(fmus[name]) as z:
-            assert any(n.endswith("/" + native.library_name(kernel)) for n in z.namelist()), name
-    with zipfile.ZipFile(fmus["Trajectory"]) as z:
-        assert not any("_kernel." in n for n in z.namelist())
+            carried = [n.rpartition("/")[2] for n in z.namelist() if "_kernel." in n]
+        assert carried == [native.library_name(kernel)], (name, carried)
 
 
 _FALLBACK_RUN = """
@@ -369,9 +430,11 @@ def test_an_fmu_whose_kernel_is_removed_gives_the_same_numbers_and_says_so_once(
         outputs[label] = done.stdout.splitlines()
     warnings_whole, warnings_stripped = eval(outputs["whole"][0]), eval(outputs["stripped"][0])
     assert warnings_whole == []
-    assert len(warnings_stripped) == 2, warnings_stripped  # one from the plant, one from the controller
-    for text, kernel in zip(sorted(warnings_stripped), ("controller", "plant")):
-        assert f"no compiled {kernel} kernel" in text and "same numbers" in text
+    assert len(warnings_stripped) == 4, warnings_stripped  # one from each FMU of the run
+    for model, kernel in (("AuvPlant", "plant"), ("StaController", "controller"), ("Trajectory", "controller"),
+                          ("Disturbance", "controller")):
+        said = [text for text in warnings_stripped if model in text]
+        assert len(said) == 1 and f"no compiled {kernel} kernel" in said[0] and "same numbers" in said[0], said
     assert outputs["whole"][1:] == outputs["stripped"][1:]
 
 
