@@ -490,6 +490,9 @@ def main() -> None:
     for n in NAMES:
         row(f"  {n}", [x["model"][n] for x in (c, i)], "{:.1f}")
     row("FMI path and master: the step less the models", [x["fmi and master"] for x in (c, i)], "{:.1f}")
+    if min(x["fmi and master"] for x in (c, i)) < 0.0:
+        print("    (below zero: the models timed one by one in the loop cost more than the untimed step, the timers "
+              "and the caches the loop's own exchange empties; FMI / direct, above, is then the measure of that cost)")
     row("  FMI calls less the models' work (timed run, wall time)", [x["fmi total"] - x["models"] for x in (c, i)],
         "{:.1f}")
     row("  master bookkeeping: exchange, logging (timed run, wall time)", [x["bookkeeping"] for x in (c, i)], "{:.1f}")

@@ -89,23 +89,23 @@ def law_output(fmus, law, samples, delay=0):
         c.set(INPUT_NAMES, INPUT_VALUES)
         for _ in range(samples):
             c.do_step(Ts)
-        return c.get(["tau.Z", "tau.N"]), c.get(["tau.X", "tau.Y", "tau.K", "tau.M"])
+        return c.get(["tau.Z", "tau.N"]), c.get(["tau.X", "tau.Y", "tau.K", "tau.M"]), c.get(["K_hat"])[0]
 
 
 def test_pd_matches_equation_28(fmus):
-    (Z, N), rest = law_output(fmus, "PD", 1)
+    (Z, N), rest, _ = law_output(fmus, "PD", 1)
     assert Z == pytest.approx(pd_by_hand(0), rel=1e-12) and N == pytest.approx(pd_by_hand(1), rel=1e-12)
     np.testing.assert_allclose(rest, 0.0, atol=1e-12)  # uncontrolled DOF get nothing
 
 
 def test_pid_adds_the_integral_from_the_second_sample(fmus):
-    (Z, N), _ = law_output(fmus, "PID", 2)
+    (Z, N), _, _ = law_output(fmus, "PID", 2)
     assert Z == pytest.approx(pd_by_hand(0) - Ki[0] * e[0] * Ts, rel=1e-12)
     assert N == pytest.approx(pd_by_hand(1) - Ki[1] * e[1] * Ts, rel=1e-12)
 
 
 def test_bs_matches_equation_38(fmus):
-    (Z, N), _ = law_output(fmus, "BS", 1)
+    (Z, N), _, _ = law_output(fmus, "BS", 1)
     assert Z == pytest.approx(m * bs_bracket_by_hand(0), rel=1e-12)
     assert N == pytest.approx(Iz * bs_bracket_by_hand(1), rel=1e-12)
 
@@ -114,8 +114,9 @@ def test_bs_matches_equation_38(fmus):
 def test_rpd_matches_equations_29_30(fmus, delay):
     """With delay 0 the first command acts over the first interval; with delay 1 nothing does yet (the
     plant's input starts at 0), and the observer's drift follows."""
-    (Z, N), _ = law_output(fmus, "RPD", 2, delay)
+    (Z, N), _, K_hat_out = law_output(fmus, "RPD", 2, delay)
     K_hat = Ts * beta * math.hypot(*edot)  # (30) integrated over the first sample
+    assert K_hat_out == pytest.approx(2.0 * K_hat, rel=1e-12)  # and over the second, as the FMU reports it
     for i, got in enumerate((Z, N)):
         d_hat = d_hat_after_one_sample(i, pd_by_hand(i) if delay == 0 else 0.0)
         want = pd_by_hand(i) - mass[i] * d_hat - K_hat * math.copysign(1.0, edot[i])
@@ -123,9 +124,10 @@ def test_rpd_matches_equations_29_30(fmus, delay):
 
 
 def test_rbs_matches_equations_39_40(fmus):
-    (Z, N), _ = law_output(fmus, "RBS", 2)
+    (Z, N), _, K_hat_out = law_output(fmus, "RBS", 2)
     e2 = [edot[i] + Lam[i] * e[i] for i in range(2)]
     K_hat = Ts * beta_BS * math.hypot(*e2)  # (40)
+    assert K_hat_out == pytest.approx(2.0 * K_hat, rel=1e-12)
     for i, got in enumerate((Z, N)):
         d_hat = d_hat_after_one_sample(i, mass[i] * bs_bracket_by_hand(i))
         want = mass[i] * (bs_bracket_by_hand(i) - d_hat - K_hat * math.copysign(1.0, e2[i]))

@@ -312,6 +312,23 @@ def test_the_pushes_in_the_controller_kernel_give_the_interpreted_bits(compiled,
     assert runs[0] == runs[1]
 
 
+@pytest.mark.parametrize("forced", ["", "1"])
+def test_the_sources_give_their_closed_forms_compiled_and_interpreted(compiled, monkeypatch, forced):
+    """What the shared text must compute, from the formulas: a minimum-jerk segment's midpoint, the values held
+    outside the waypoints, and overlapping pushes on one axis adding up."""
+    monkeypatch.setenv(native.PURE_PYTHON, forced)
+    reference = trajectory.Reference({"z": [(2.0, 1.0), (6.0, 3.0)], "psi": [(0.0, 0.5)]})
+    eta_d, eta_d_dot, eta_d_ddot = reference(4.0)  # tau = 1/2: s = 1/2, s' = 15/8 / T, s'' = 0
+    assert (eta_d[2], eta_d_dot[2], eta_d_ddot[2]) == (2.0, 2.0 * 1.875 / 4.0, 0.0)
+    for t, z in ((1.0, 1.0), (2.0, 1.0), (6.0, 3.0), (60.0, 3.0)):
+        eta_d, eta_d_dot, eta_d_ddot = reference(t)
+        assert (eta_d[2], eta_d[5], eta_d_dot[2], eta_d_ddot[2]) == (z, 0.5, 0.0, 0.0), t
+    pushes = PulseTrain([Pulse(1.0, 2.0, 2, 4.0), Pulse(1.5, 2.0, 2, -1.0), Pulse(1.0, 2.0, 5, 3.0)])
+    w = pushes(2.0)  # the first at its peak, the second halfway up
+    assert w[2] == 4.0 * math.sin(math.pi * 0.5) ** 2 + -1.0 * math.sin(math.pi * 0.25) ** 2
+    assert w[5] == 3.0 and w[:2] == [0.0, 0.0] and pushes(3.6) == [0.0] * 6
+
+
 def test_the_sources_write_into_the_buffer_they_are_given_and_are_rebound_when_restored(compiled, monkeypatch):
     """An FMU's table is the sources' output: each mode writes there, and a pickled source is rebound to a new one."""
     for forced in ("", "1"):
