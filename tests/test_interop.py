@@ -156,6 +156,7 @@ def test_all_fmus_load_into_one_process_with_unique_module_names(fmus):
     ("AuvPlant", {}, {"tau.Z": 12.0, "tau.N": 0.5}),  # sensor noise on: the RNG state must come back too
     ("StaController", {"law": 2}, {"eta.z": 0.3, "eta_d.z": 0.5, "nu.w": 0.01}),
     ("Trajectory", {}, {}),
+    ("Disturbance", {"pulse1.t0": 0.1, "pulse1.duration": 1.0, "pulse1.amplitude": 5.0}, {}),  # a push under way
 ])
 @pytest.mark.parametrize("version", ["fmus", "fmus3"])
 def test_fmu_state_save_step_restore_step_gives_identical_outputs(request, version, name, params, inputs):
