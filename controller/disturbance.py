@@ -16,7 +16,7 @@ from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
-from plant.native import ADDRESS, framed, load
+from plant.native import ADDRESS, Sampled, load
 
 FORCES = ("X", "Y", "Z", "K", "M", "N")
 PULSE_FIELDS = 4  # a pulse in the train's array: t0, duration, dof, amplitude
@@ -53,48 +53,27 @@ def pulses_sample(pulses, n, t, out) -> None:
             out[dof] = out[dof] + pulses[at + 3] * math.sin(math.pi * x) ** 2
 
 
-class PulseTrain:
+class PulseTrain(Sampled):
     """w(t) of the pulses with a nonzero amplitude. ``out``, a writable buffer of at least 6 doubles (an FMU's
     variable table), is where :meth:`sample` writes; the kernel is bound to its address once."""
+
+    SIZE, KERNEL = 6, "pulses_sample"
 
     def __init__(self, pulses, out=None):
         self.pulses = [p.validate(f"pulse{i + 1}") for i, p in enumerate(pulses)]
         active = [p for p in self.pulses if p.amplitude != 0.0]
         self.train = array("d", [float(x) for p in active for x in (p.t0, p.duration, p.dof, p.amplitude)])
         self.count = len(active)
-        self.out = array("d", [0.0] * 6) if out is None else out
-        self._bind()
+        self._start(out)
 
-    def _bind(self) -> None:
-        library, self.kernel_notice = load(Path(__file__).parent, "controller")
-        self._kernel = None
-        if library is not None:
-            self._kernel, self._frame = framed(library, "pulses_sample", pulses=ADDRESS, n=ctypes.c_long,
-                                               t=ctypes.c_double, out=ADDRESS)
-            self._frame.pulses, self._frame.n = self.train.buffer_info()[0], self.count
-            self._frame.out = ctypes.addressof(ctypes.c_char.from_buffer(self.out))
+    def load(self):
+        return load(Path(__file__).parent, "controller")
 
-    # pickling (FMU state): the kernel is bound again when restored, to the buffer ``out`` is rebound to
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_frame", "out")}
+    def fields(self) -> dict:
+        return {"pulses": (ADDRESS, self.train.buffer_info()[0]), "n": (ctypes.c_long, self.count)}
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.out = array("d", [0.0] * 6)
-        self._bind()
-
-    def rebind(self, out) -> None:
-        """Write into ``out`` from now on (a restored FMU state's table)."""
-        self.out = out
-        self._bind()
-
-    def sample(self, t: float) -> None:
-        """w at time ``t`` into ``out``."""
-        if self._kernel is not None:
-            self._frame.t = t
-            self._kernel()
-        else:
-            pulses_sample(self.train, self.count, t, self.out)
+    def interpreted(self, t: float) -> None:
+        pulses_sample(self.train, self.count, t, self.out)
 
     def __call__(self, t: float) -> list[float]:
         self.sample(t)

@@ -11,12 +11,11 @@ translates to C: the controller's kernel runs it where it loads, the interpreter
 
 from __future__ import annotations
 
-import ctypes
 import math
 from array import array
 from pathlib import Path
 
-from plant.native import ADDRESS, framed, load
+from plant.native import ADDRESS, Sampled, load
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
 SLOTS = 8  # waypoints per DOF at most
@@ -85,11 +84,13 @@ def reference_sample(wp, t, out) -> None:
             out[12 + d] = dp * dds
 
 
-class Reference:
+class Reference(Sampled):
     """Six waypoint profiles: eta_d, eta_d_dot, eta_d_ddot at time t.
 
     ``out``, a writable buffer of at least 18 doubles (an FMU's variable table), is where :meth:`sample`
     writes; the kernel is bound to its address once."""
+
+    SIZE, KERNEL = REFERENCE_OUTPUTS, "reference_sample"
 
     def __init__(self, waypoints: dict | None = None, out=None):
         waypoints = DEFAULT_WAYPOINTS if waypoints is None else waypoints
@@ -102,38 +103,16 @@ class Reference:
             pad = [0.0] * (SLOTS - len(points))
             row += [float(len(points)), *(t for t, _ in points), *pad, *(p for _, p in points), *pad]
         self.waypoints = array("d", row)
-        self.out = array("d", [0.0] * REFERENCE_OUTPUTS) if out is None else out
-        self._bind()
+        self._start(out)
 
-    def _bind(self) -> None:
-        library, self.kernel_notice = load(Path(__file__).parent, "controller")
-        self._kernel = None
-        if library is not None:
-            self._kernel, self._frame = framed(library, "reference_sample", wp=ADDRESS, t=ctypes.c_double, out=ADDRESS)
-            self._frame.wp = self.waypoints.buffer_info()[0]
-            self._frame.out = ctypes.addressof(ctypes.c_char.from_buffer(self.out))
+    def load(self):
+        return load(Path(__file__).parent, "controller")
 
-    # pickling (FMU state): the kernel is bound again when restored, to the buffer ``out`` is rebound to
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_frame", "out")}
+    def fields(self) -> dict:
+        return {"wp": (ADDRESS, self.waypoints.buffer_info()[0])}
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.out = array("d", [0.0] * REFERENCE_OUTPUTS)
-        self._bind()
-
-    def rebind(self, out) -> None:
-        """Write into ``out`` from now on (a restored FMU state's table)."""
-        self.out = out
-        self._bind()
-
-    def sample(self, t: float) -> None:
-        """eta_d, eta_d_dot, eta_d_ddot at time ``t`` into ``out``."""
-        if self._kernel is not None:
-            self._frame.t = t
-            self._kernel()
-        else:
-            reference_sample(self.waypoints, t, self.out)
+    def interpreted(self, t: float) -> None:
+        reference_sample(self.waypoints, t, self.out)
 
     def __call__(self, t: float) -> tuple[list, list, list]:
         """eta_d, eta_d_dot, eta_d_ddot at time t (six floats each)."""

@@ -5,7 +5,6 @@ from __future__ import annotations
 from fmus.table import TableSlave, Variable, vector
 from plant.auv import DOF_FORCES, ETA, NU, Auv, Payload, ScenarioPhysics
 from plant.current import Current
-from plant.native import forced
 from plant.parameters import THRUSTER_AXES, VEHICLE_PARAMETERS, Vehicle, parameter_set
 from plant.sensors import CHANNELS, SensorFault, Sensors
 from plant.tether import Tether
@@ -288,8 +287,7 @@ class AuvPlant(TableSlave):
                           faults=tuple(SensorFault(int(v[m]), *map(float, self.get(rest)))
                                        for m, *rest in FAULTS))
         self.auv = Auv(vehicle, physics, sensors, self.get(ETA0), self.get(NU0), h=float(v["h"]))
-        if self.auv.kernel_notice:
-            self.report(self.auv.kernel_notice, "ok" if forced() else "warning")
+        self.report_kernel(self.auv.kernel_notice)
         self._publish(None, self.start_time)
 
     def _thrusters(self) -> Thrusters | None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from controller.disturbance import FORCES, Pulse, PulseTrain
 from fmus.table import TableSlave, Variable, vector
-from plant.native import forced
 
 SLOTS = 10
 OUT = [f"w.{f}" for f in FORCES]
@@ -53,8 +52,7 @@ t0_i = <code>pulse&lt;i&gt;.t0</code> and T_i = <code>pulse&lt;i&gt;.duration</c
             (Pulse(self.v[f"pulse{i}.t0"], self.v[f"pulse{i}.duration"], int(self.v[f"pulse{i}.dof"]),
                    self.v[f"pulse{i}.amplitude"]) for i in range(1, SLOTS + 1)),
             out=self.v.doubles)
-        if self.train.kernel_notice:
-            self.report(self.train.kernel_notice, "ok" if forced() else "warning")
+        self.report_kernel(self.train.kernel_notice)
         self.train.sample(self.start_time)
 
     def step(self, t, h):

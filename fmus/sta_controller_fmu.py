@@ -6,7 +6,6 @@ from controller.laws import D_HAT, ERROR, INPUT_NAMES, K_HAT_OUT, LAWS, SIGMA_HA
 from controller.nominal import NominalModel
 from controller.observer import DEFAULT_L, SCHEMES, StaObserver, resolve_gains
 from fmus.table import TableSlave, Variable, vector
-from plant.native import forced
 
 DOFS = ("x", "y", "z", "phi", "theta", "psi")
 FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -287,8 +286,7 @@ class StaController(TableSlave):
             actuator_tau=float(v["actuator.tau"]),
         )
         self._attach()
-        if self.controller.kernel_notice:
-            self.report(self.controller.kernel_notice, "ok" if forced() else "warning")
+        self.report_kernel(self.controller.kernel_notice)
 
     def _attach(self) -> None:
         """The controller samples straight from and into this instance's table: both rows are spans of it."""

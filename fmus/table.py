@@ -32,6 +32,8 @@ from collections.abc import MutableMapping
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
+from plant.native import forced
+
 # SI base-unit exponents (and factor) of the unit tokens we use, FMI 2.0 BaseUnit attributes.
 _BASE = {
     "m": ({"m": 1}, 1.0),
@@ -286,6 +288,12 @@ class TableSlave:
 
     def put(self, names, values) -> None:
         self.v.write(names, values)
+
+    def report_kernel(self, notice: str) -> None:
+        """Log ``notice``, why the model runs interpreted, if it does: a warning, or status ok when the user asked
+        for the interpreter (AUV_COSIM_PURE_PYTHON)."""
+        if notice:
+            self.report(notice, "ok" if forced() else "warning")
 
     def report(self, msg: str, level: str = "ok") -> None:
         """Log ``msg`` for this instance with status ``level`` (ok, warning or error)."""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from controller.trajectory import DEFAULT_WAYPOINTS, DOFS, SLOTS, Reference
 from fmus.table import TableSlave, Variable, vector
-from plant.native import forced
 
 POSE_UNITS = dict(zip(DOFS, ["m"] * 3 + ["rad"] * 3))
 OUT = {"eta_d": "", "eta_d_dot": "/s", "eta_d_ddot": "/s2"}
@@ -62,8 +61,7 @@ held. The outputs at the end of each step are the values at that time.</p>
                 raise ValueError(f"parameter {d}.n = {n} must be 1..{SLOTS}")
             waypoints[d] = [(self.v[f"{d}.t{i}"], self.v[f"{d}.p{i}"]) for i in range(1, n + 1)]
         self.reference = Reference(waypoints, out=self.v.doubles)
-        if self.reference.kernel_notice:
-            self.report(self.reference.kernel_notice, "ok" if forced() else "warning")
+        self.report_kernel(self.reference.kernel_notice)
         self.reference.sample(self.start_time)
 
     def step(self, t, h):

@@ -326,10 +326,8 @@ def native_advance(library: ctypes.PyDLL, vehicle: Vehicle, B: float, scale, pay
             return out.tolist()
     else:
         def advance(state, force, n, h):
-            if (len(state), len(force)) != sizes:  # the kernel reads exactly these many
-                raise ValueError(f"state and force of {len(state)} and {len(force)} numbers: the model takes {sizes}")
-            x, f = array("d", state), array("d", force)  # alive until the kernel has read them
-            frame.state, frame.force, frame.n, frame.h = x.buffer_info()[0], f.buffer_info()[0], n, h
+            x, f = arrays(state, force)  # alive until the kernel has read them
+            frame.n, frame.h = n, h
             if kernel():
                 raise SingularAttitudeError(frame.error_value)
             return out.tolist()

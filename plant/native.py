@@ -69,3 +69,49 @@ def address(values: array) -> int:
 
 
 ADDRESS = ctypes.c_void_p
+
+
+class Sampled:
+    """A source of ``SIZE`` doubles at a time t, written into the buffer ``out`` (its own, or an FMU's variable
+    table): by the kernel function ``KERNEL`` through its frame where the kernel loads, bound to ``out``'s
+    address once, else by the interpreter. A subclass gives ``load()`` (its kernel, or None and why not),
+    ``fields()`` (the frame's parameters before ``t`` and ``out``: name -> (ctypes type, value)) and
+    ``interpreted(t)``, and calls ``_start(out)`` when its arrays are made."""
+
+    SIZE = 0
+    KERNEL = ""
+
+    def _start(self, out) -> None:
+        self.out = array("d", [0.0] * self.SIZE) if out is None else out
+        self._bind()
+
+    def _bind(self) -> None:
+        library, self.kernel_notice = self.load()
+        self._kernel = None
+        if library is not None:
+            fields = self.fields()
+            self._kernel, self._frame = framed(library, self.KERNEL, **{n: kind for n, (kind, _) in fields.items()},
+                                               t=ctypes.c_double, out=ADDRESS)
+            for name, (_, value) in fields.items():
+                setattr(self._frame, name, value)
+            self._frame.out = ctypes.addressof(ctypes.c_char.from_buffer(self.out))
+
+    # pickling (FMU state): the kernel is bound again when restored, to its own buffer until rebound
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_kernel", "_frame", "out")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._start(None)
+
+    def rebind(self, out) -> None:
+        """Write into ``out`` from now on (a restored FMU state's table)."""
+        self._start(out)
+
+    def sample(self, t: float) -> None:
+        """The values at time ``t`` into ``out``."""
+        if self._kernel is not None:
+            self._frame.t = t
+            self._kernel()
+        else:
+            self.interpreted(t)
