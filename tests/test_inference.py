@@ -99,7 +99,7 @@ def test_the_evidence_is_the_baselines_only():
 def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
     text = INFERENCE_FILE.read_text().replace('tank = "leonard_pool.toml"',
                                               f'tank = "{INFERENCE_FILE.parent / "leonard_pool.toml"}"')
-    for old, new, message in (("low = 10.0", "low = -1.0", "loguniform value is positive"),
+    for old, new, message in (("low = 10.0", "low = -1.0", "loguniform value keeps one sign"),
                               ("check = 0.2 ", "check = 1.5 ", "check = 1.5"),
                               ('law = "RPD"', 'law = "PD"', "law = 'PD'")):
         path = tmp_path / "bad.toml"

@@ -282,6 +282,10 @@ def test_drivers_are_the_parameters_whose_rank_correlation_is_at_least_the_bound
     two = {s: {"g": float(s >= 3)} for s in range(5)}
     assert [name for name, _ in drivers(metric, two)] == ["g"]
     assert [name for name, _ in drivers({s: float(s >= 3) for s in range(5)}, draws)] == ["c", "a", "b"]
+    # another experiment's own condition moves nothing here, however it correlates; this one's and the pool's do
+    scoped = {s: {"c@s4_pushes": d["c"], "a@s1_nominal": d["a"], "b": d["b"]} for s, d in draws.items()}
+    assert [name for name, _ in drivers(metric, scoped, scenario="s1_nominal")] == ["a@s1_nominal", "b"]
+    assert [name for name, _ in drivers(metric, scoped)] == ["c@s4_pushes", "a@s1_nominal", "b"]
 
 
 def test_a_rank_correlation_of_exactly_the_bound_is_a_driver_either_sign():

@@ -114,6 +114,31 @@ def test_each_scenario_belongs_to_tank_files_alone(tmp_path):
         load_campaign(path)
 
 
+def test_a_condition_of_one_experiment_acts_in_its_runs_alone_and_a_loguniform_keeps_its_sign(tmp_path):
+    """``<component>.<name>@<scenario>``: drawn once, set in that scenario's runs and no other's; a log-uniform
+    range below zero is the negative of one above it."""
+    path = tmp_path / "tank.toml"
+    push = """[parameters."disturbance.pulse3.amplitude@s2_parametric"]
+distribution = "loguniform"
+low = -20.0
+high = -2.0
+source = "a push, down"
+"""
+    path.write_text(SMALL.replace("[inference]", push + "[inference]"))
+    tank = load_tank(path, samples=16)
+    draws = tank.campaigns()["s1_nominal"].draws()
+    values = [d["disturbance.pulse3.amplitude@s2_parametric"] for d in draws]
+    assert all(-20.0 <= v <= -2.0 for v in values) and sum(v > -20.0 * 0.1 ** 0.5 for v in values) == 8
+    assert overrides(draws[0], "s2_parametric")["disturbance"] == {"pulse3.amplitude": values[0]}
+    assert "disturbance" not in overrides(draws[0], "s1_nominal")
+    for bad, message in ((push.replace("@s2_parametric", "@s9"), "'@s9' must name one of the tank's scenarios"),
+                         (push.replace("low = -20.0", "low = -20.0\neach_scenario = true"), "without each_scenario"),
+                         (push.replace("high = -2.0", "high = 2.0"), "a loguniform value keeps one sign")):
+        path.write_text(SMALL.replace("[inference]", bad + "[inference]"))
+        with pytest.raises(CampaignError, match=message):
+            load_tank(path)
+
+
 @pytest.mark.parametrize("edit, message", [
     (('source = "a newton or two, either sign"', 'source = " "'),
      "parameters.plant.trim.B: a tank's range needs its source"),

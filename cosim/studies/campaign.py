@@ -108,8 +108,9 @@ class Uncertain:
                 raise CampaignError(f"{field_}: {name} = {getattr(self, name)!r} must be > 0")
         if self.low is not None and self.high is not None and not self.low < self.high:
             raise CampaignError(f"{field_}: low = {self.low!r} must be below high = {self.high!r}")
-        if self.distribution == "loguniform" and not self.low > 0:
-            raise CampaignError(f"{field_}: a loguniform value is positive; low = {self.low!r} must be > 0")
+        if self.distribution == "loguniform" and not (self.low > 0 or self.high < 0):
+            raise CampaignError(f"{field_}: a loguniform value keeps one sign; low = {self.low!r} and high = "
+                                f"{self.high!r} must be both > 0 or both < 0")
         if self.distribution == "lognormal":
             for name in ("low", "high"):
                 bound = getattr(self, name)
@@ -130,7 +131,7 @@ class Uncertain:
             return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
         if self.distribution == "uniform":
             return self.low + u * (self.high - self.low)
-        if self.distribution == "loguniform":  # uniform in log: a scale known to within factors
+        if self.distribution == "loguniform":  # uniform in log: a scale known to within factors (of either sign)
             return self.low * (self.high / self.low) ** u
         if self.distribution == "normal":
             base, transform = NormalDist(self.mean, self.std), float
@@ -305,6 +306,10 @@ def parse_parameters(path: Path, table, scenarios: tuple[str, ...] = ()) -> list
         if not isinstance(each, bool) or each and not scenarios:
             raise CampaignError(f"{path}: parameters.{target}: each_scenario = {each!r} must be true or false, and "
                                 "true only in a tank file (its scenarios are the experiments drawn apart)")
+        only = pname.partition("@")[2]
+        if "@" in pname and (only not in scenarios or each):
+            raise CampaignError(f"{path}: parameters.{target}: '@{only}' must name one of the tank's scenarios "
+                                f"({', '.join(scenarios) or 'none here: a campaign has one'}), without each_scenario")
         p = Uncertain(target, spec.get("distribution", ""), spec.get("low"), spec.get("high"), spec.get("mean"),
                       spec.get("std"), spec.get("mu"), spec.get("sigma"), tuple(values), source).validate(str(path))
         params += [replace(p, target=f"{target}@{sc}") for sc in scenarios] if each else [p]
