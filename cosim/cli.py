@@ -138,7 +138,7 @@ def _check_stop(stop: float, target: str) -> None:
 def cmd_paper(args) -> int:
     if args.tank:
         return _tank(args)
-    for option in ("samples", "workers", "scheduler", "serial", "fixed_gains"):
+    for option in ("samples", "workers", "scheduler", "serial", "fixed_gains", "envelope"):
         if getattr(args, option):
             print(f"auv-cosim: error: --{option.replace('_', '-')} goes with --tank", file=sys.stderr)
             return 2
@@ -159,6 +159,20 @@ def _tank(args) -> int:
     pool = dict(fmu_dir=args.fmus, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
                 progress=not args.quiet, fmi=args.fmi)
     named = tank_of(args.tank)
+    if args.envelope and (named is None or args.fixed_gains):
+        print("auv-cosim: error: --envelope goes with the inference (an inference file), not a fixed-gain "
+              "distribution", file=sys.stderr)
+        return 2
+    if args.envelope:
+        from .studies.envelope import run_envelope
+
+        inference = load_inference(args.tank, samples=args.samples)
+        if args.algorithm:
+            inference.tank.algorithm = args.algorithm
+        result = run_envelope(inference, out, **pool)
+        print(result.with_suffix(".md").read_text())
+        print(f"the bound in {result}; report in {result.with_suffix('.md')}; the inference's in {out / 'tank.md'}")
+        return 0
     if named is None or args.fixed_gains:  # the pool's conditions alone, with today's gains: the prior view
         tank = load_tank(named or args.tank, samples=args.samples)
         if args.algorithm:
@@ -337,6 +351,9 @@ def parser() -> argparse.ArgumentParser:
                     "distribution) into OUT/tank; resumable")
     pp.add_argument("--fixed-gains", action="store_true", help="with --tank: the pool's distribution with "
                     "today's fixed gains (the prior view of before the inference)")
+    pp.add_argument("--envelope", action="store_true", help="with --tank: after the inference, the observer's "
+                    "cells over its whole gain box on posterior draws: how many any tuning could cover (an oracle, "
+                    "into OUT/tank/envelope)")
     pp.add_argument("--samples", type=int, default=None, help="with --tank: prior draws (with --fixed-gains: "
                     "draws of the pool's conditions; default: the file's)")
     pp.add_argument("--workers", type=int, default=None, help="with --tank: local Dask workers (default: one per "

@@ -47,7 +47,7 @@ from .tune import STATISTICS, Objective, Tuning, run_tuning
 
 INFERENCE_FILE = TANK_FILE.parent / "leonard_inference.toml"
 KEYS = {"tank", "prior_draws", "check", "surrogate_draws", "ess_min", "tolerances", "posterior_draws",
-        "prior_view", "seed", "parameters", "tuning"}
+        "prior_view", "seed", "parameters", "tuning", "envelope"}
 TUNING_KEYS = {"scenario", "law", "draws", "held_out", "trials", "objectives", "gains"}
 NOISE = "plant.seed"  # the sensors' noise realisation: drawn, but not a condition a surrogate can learn
 STAGES = 4
@@ -78,6 +78,7 @@ class Inference:
     prior_view: int = 32
     seed: int = 0
     source: str = "<memory>"
+    envelope: tuple = (32, 16)  # observer points and posterior draws of the bound (cosim/studies/envelope.py)
 
     @property
     def prior(self) -> list[Uncertain]:
@@ -159,6 +160,14 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
                           whole("surrogate_draws", 40000, 16), float(data.get("ess_min", 200.0)),
                           tuple(float(t) for t in tolerances), whole("posterior_draws", 64, 2),
                           whole("prior_view", 32, 2), whole("seed", 0, 0), str(path))
+    envelope = data.get("envelope", {})
+    if not (isinstance(envelope, dict) and set(envelope) <= {"points", "draws"}
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in envelope.values())):
+        raise CampaignError(f"{path}: envelope = {envelope!r} must be a table of whole numbers points and draws")
+    inference.envelope = (envelope.get("points", 32), envelope.get("draws", 16))
+    if not (inference.envelope[0] >= 1 and 2 <= inference.envelope[1] <= inference.posterior_draws):
+        raise CampaignError(f"{path}: envelope: points = {inference.envelope[0]} must be at least 1 and draws = "
+                            f"{inference.envelope[1]} between 2 and posterior_draws = {inference.posterior_draws}")
     if tuning.draws > inference.posterior_draws:
         raise CampaignError(f"{path}: tuning.draws = {tuning.draws} must be at most posterior_draws = "
                             f"{inference.posterior_draws}")
@@ -234,12 +243,14 @@ def observed(cells) -> np.ndarray:
     return np.log([PAPER_RMSE[sc][law][DOF.index(d)] for sc, law, d in cells])
 
 
-def features(prior: list[Uncertain], u: np.ndarray) -> np.ndarray:
-    """The surrogate's inputs: each unknown's position in its prior (0 to 1; a choice by its index), the noise
-    realisation left out."""
+def features(prior: list[Uncertain], u: np.ndarray, scenarios) -> np.ndarray:
+    """The surrogate's inputs: each unknown's position in its prior (0 to 1; a choice by its index), leaving out
+    the noise realisation and what acts only in a scenario without baseline runs (``scenarios``: those with):
+    it moves no cell the surrogate learns, and the posterior keeps its prior."""
     cols = []
     for j, p in enumerate(prior):
-        if p.target == NOISE:
+        only = p.target.partition("@")[2]
+        if p.target == NOISE or (only and only not in scenarios):
             continue
         if p.distribution == "choice":
             k = len(p.values)
@@ -334,12 +345,13 @@ def infer(inference: Inference, out: Path, pool: Pool | None = None) -> dict:
         held = json.loads(path.read_text())
         if held.get("key") == key:
             return held
-    surrogate = fit_surrogate(features(inference.prior, u), y, inference.check, inference.seed, pool)
+    scenarios = inference.prior_tank().scenarios
+    surrogate = fit_surrogate(features(inference.prior, u, scenarios), y, inference.check, inference.seed, pool)
     with warnings.catch_warnings():  # balance needs a power of 2; the file's count is what it asks for
         warnings.simplefilter("ignore", UserWarning)
         points = qmc.Sobol(len(inference.prior), scramble=True, seed=inference.seed + 1).random(
             inference.surrogate_draws)
-    predicted = surrogate.predict(features(inference.prior, points))
+    predicted = surrogate.predict(features(inference.prior, points, scenarios))
     tolerance, w, ess = schedule(predicted, observed(cells), surrogate.error, inference.tolerances,
                                  inference.ess_min)
     picks = resample(w, inference.posterior_draws, inference.seed)
