@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from cosim.paper import PAPER_RMSE
@@ -29,7 +30,7 @@ def test_one_point_is_bounded_by_the_best_depth_and_the_best_yaw_point_and_reach
     # point 0: every run 3x the tank; point 1 straddles the tank in depth only, point 2 in yaw only
     def scale(k, d, i):
         straddles = (k == 1 and d == "z") or (k == 2 and d == "psi")
-        return (0.5, 0.8, 1.3, 2.0)[i] if straddles else 3.0
+        return (0.5, 0.6, 0.8, 1.3)[i] if straddles else 3.0  # the tank above the median, inside the band
 
     s = summarize(_made_up(scale), {}, [{"K1.z": 1.0}] * 3, 4)
     assert s["cells_total"] == 12 and s["reachable"] == 12
@@ -117,6 +118,9 @@ def test_the_bound_runs_after_the_inference_on_its_draws_and_tuned_gains(fmus, t
     for r in _rows(tmp_path / "envelope" / "s2_parametric"):
         if r["sample"] < 2:
             assert r["rmse_measured.z"] == with_prediction[(r["sample"], r["law"])]["rmse_measured.z"]
+    tuned = next(c for c in s["cells"] if (c["scenario"], c["law"], c["dof"]) == ("s2_parametric", "RBS", "z"))
+    assert tuned["tuned"]["p50"] == pytest.approx(
+        np.median([with_prediction[(i, "RBS")]["rmse_measured.z"] for i in (0, 1)]))
     assert (tmp_path / "envelope" / "envelope.png").stat().st_size > 10_000
     assert "within reach of some run" in (tmp_path / "envelope" / "envelope.md").read_text()
 

@@ -96,6 +96,19 @@ def test_the_evidence_is_the_baselines_only():
     assert all(p.source.strip() for p in inference.prior)
 
 
+def test_the_surrogate_sees_neither_the_noise_realisation_nor_what_acts_only_where_no_baseline_runs():
+    from cosim.studies.inference import NOISE, features
+
+    inference = load_inference()
+    prior = inference.prior
+    seen = [p.target for p in prior if p.target != NOISE and not p.target.endswith("@s4_pushes")]
+    assert any(p.target.startswith("disturbance.pulse") for p in prior) and "plant.tether.pull@s3_payload" in seen
+    u = np.random.default_rng(1).random((5, len(prior)))
+    x = features(prior, u, inference.prior_tank().scenarios)
+    assert x.shape == (5, len(seen))
+    assert np.array_equal(x[:, seen.index("controller.Kp.z")], u[:, [p.target for p in prior].index("controller.Kp.z")])
+
+
 def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
     text = INFERENCE_FILE.read_text().replace('tank = "leonard_pool.toml"',
                                               f'tank = "{INFERENCE_FILE.parent / "leonard_pool.toml"}"')
