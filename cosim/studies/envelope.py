@@ -2,7 +2,7 @@
 
 The held-out cover counts the tank's observer cells inside the posterior predictive band of one tuned point.
 Here the first posterior draws run with the observer laws at many points spread over the tuning's whole search
-box (scrambled Sobol over its log bounds), the tuned point first:
+box (scrambled Sobol over its log bounds), after the tuned point and today's gains:
 
 - **reach**: a cell whose tank value lies outside every run, over every point and draw, is out of reach of any
   tuning: what keeps it out is the plant, the pool or the laws, not the observer's gains;
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import warnings
 from pathlib import Path
 
@@ -183,7 +184,7 @@ def run_envelope(inference, out: str | Path, fmu_dir=None, workers=None, schedul
     folder = out / "envelope"
     if progress:
         print(f"[envelope] {len(grid)} observer points (the tuned, today's, then the box's) x {draws} posterior draws, "
-              f"{sum(len(c.laws) for c in campaigns.values()) * len(grid) * draws} runs", flush=True)
+              f"{sum(len(c.laws) for c in campaigns.values()) * len(grid) * draws} runs", file=sys.stderr, flush=True)
     with Pool(fmu_dir, workers, scheduler, serial) as pool, warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*convergence is not guaranteed")  # the box reaches below it
         for name, campaign in campaigns.items():
