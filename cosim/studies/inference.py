@@ -12,7 +12,7 @@ study), so a rerun resumes where the last one stopped:
    those: its error there, added to the tolerance, widens that cell's kernel. A large prior sample is weighed by
    a Gaussian kernel on the log-RMSE distance to the tank's baselines; the tolerance is the smallest of a fixed
    schedule whose effective sample size reaches ``ess_min``. Why a surrogate: a cell's log RMSE is a smooth
-   function of a few of the 18 unknowns, so a few hundred simulations learn it, where rejection in 16
+   function of a few of the unknowns, so a few hundred simulations learn it, where rejection in 16
    summaries needs tens of thousands and ABC-SMC's generations would be runs on the critical path;
 3. **tuning**: the observer's two gains per DOF, shared by RPD and RBS, searched with the ``auv-cosim tune``
    machinery (``cosim/studies/tune.py``) over posterior draws, on objectives and a rule fixed in the file;
