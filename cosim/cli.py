@@ -163,16 +163,6 @@ def _tank(args) -> int:
         print("auv-cosim: error: --envelope goes with the inference (an inference file), not a fixed-gain "
               "distribution", file=sys.stderr)
         return 2
-    if args.envelope:
-        from .studies.envelope import run_envelope
-
-        inference = load_inference(args.tank, samples=args.samples)
-        if args.algorithm:
-            inference.tank.algorithm = args.algorithm
-        result = run_envelope(inference, out, **pool)
-        print(result.with_suffix(".md").read_text())
-        print(f"the bound in {result}; report in {result.with_suffix('.md')}; the inference's in {out / 'tank.md'}")
-        return 0
     if named is None or args.fixed_gains:  # the pool's conditions alone, with today's gains: the prior view
         tank = load_tank(named or args.tank, samples=args.samples)
         if args.algorithm:
@@ -183,6 +173,14 @@ def _tank(args) -> int:
         inference = load_inference(args.tank, samples=args.samples)
         if args.algorithm:
             inference.tank.algorithm = args.algorithm
+        if args.envelope:
+            from .studies.envelope import run_envelope
+
+            result = run_envelope(inference, out, **pool)
+            print(result.with_suffix(".md").read_text())
+            print(f"the bound in {result}; report in {result.with_suffix('.md')}; the inference's in "
+                  f"{out / 'tank.md'}")
+            return 0
         result = run_inference(inference, out, **pool)
         what = "prior, posterior and held-out predictions"
     print((out / "tank.md").read_text())

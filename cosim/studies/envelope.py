@@ -34,7 +34,7 @@ from controller.laws import ROBUST
 from ..paper import PAPER_RMSE
 from .campaign import run_campaign
 from .store import FILE, Store, write_atomically
-from .tank import COMPARISONS, DOF, _percentiles
+from .tank import COMPARISONS, DOF, _percentiles, cell_panels, save_figure
 
 BASELINES = ("PD", "PID", "BS")
 
@@ -240,26 +240,15 @@ def report_lines(s: dict, figure: str) -> list[str]:
 
 
 def envelope_figure(s: dict, path: Path) -> Path:
-    """Per held-out cell: every run's range, each point's median, the tuned point's band, the tank."""
-    import matplotlib
+    """Per held-out cell: every run's range, the accepted points' runs' range, the tuned point's band, the tank."""
+    def draw(ax, i, c):
+        ax.plot([c["low"], c["high"]], [i] * 2, color="0.85", lw=8, solid_capstyle="butt")
+        ax.plot([c["accepted_low"], c["accepted_high"]], [i] * 2, color="0.55", lw=8, solid_capstyle="butt")
+        t = c["tuned"]
+        ax.plot([t["p5"], t["p95"]], [i + 0.2] * 2, color="tab:blue", lw=3)
+        ax.plot(c["tank"], i, "kx", ms=9, mew=2)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), sharey=True)
-    for ax, dof, unit in zip(axes, DOF, ("m", "deg")):
-        rows = [c for c in s["cells"] if c["dof"] == dof]
-        for i, c in enumerate(rows):
-            ax.plot([c["low"], c["high"]], [i] * 2, color="0.85", lw=8, solid_capstyle="butt")
-            ax.plot([c["accepted_low"], c["accepted_high"]], [i] * 2, color="0.55", lw=8, solid_capstyle="butt")
-            t = c["tuned"]
-            ax.plot([t["p5"], t["p95"]], [i + 0.2] * 2, color="tab:blue", lw=3)
-            ax.plot(c["tank"], i, "kx", ms=9, mew=2)
-        ax.set_yticks(range(len(rows)), [f"{c['scenario'].split('_')[0]} {c['law']}" for c in rows])
-        ax.set_xscale("log")
-        ax.set_xlabel(f"RMSE {dof}, measured pose ({unit})")
-        ax.grid(True, which="both", axis="x", alpha=0.3)
-    axes[0].invert_yaxis()
+    fig, axes = cell_panels(s["cells"], (11, 5.2), draw, xlabel="RMSE {dof}, measured pose ({unit})")
     axes[0].plot([], [], color="0.85", lw=8, label="every run, every observer point")
     axes[0].plot([], [], color="0.55", lw=8, label="every run of the points a tuner would accept")
     axes[0].plot([], [], color="tab:blue", lw=3, label="the tuned point: 5-95 %")
@@ -267,8 +256,4 @@ def envelope_figure(s: dict, path: Path) -> Path:
     fig.legend(loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(f"The observer's cells over its gains: {s['reachable']} of {s['cells_total']} within reach; one "
                  f"point a tuner could accept covers at most {s['accepted']['one_point_bound']}", fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 0.06)

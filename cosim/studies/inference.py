@@ -42,7 +42,7 @@ from ..paper import PAPER_RMSE
 from ..scenario import load_scenario, read_toml
 from .campaign import CampaignError, Pool, Uncertain, _plain, check_parameters, parse_parameters, run_campaign
 from .store import Store, write_atomically
-from .tank import DOF, TANK_FILE, Tank, load_tank, summarize_tank
+from .tank import DOF, TANK_FILE, Tank, cell_panels, load_tank, save_figure, summarize_tank
 from .tune import STATISTICS, Objective, Tuning, run_tuning
 
 INFERENCE_FILE = TANK_FILE.parent / "leonard_inference.toml"
@@ -164,7 +164,7 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
     if not (isinstance(envelope, dict) and set(envelope) <= {"points", "draws"}
             and all(isinstance(v, int) and not isinstance(v, bool) for v in envelope.values())):
         raise CampaignError(f"{path}: envelope = {envelope!r} must be a table of whole numbers points and draws")
-    inference.envelope = (envelope.get("points", 32), envelope.get("draws", 16))
+    inference.envelope = (envelope.get("points", Inference.envelope[0]), envelope.get("draws", Inference.envelope[1]))
     if not (inference.envelope[0] >= 1 and 2 <= inference.envelope[1] <= inference.posterior_draws):
         raise CampaignError(f"{path}: envelope: points = {inference.envelope[0]} must be at least 1 and draws = "
                             f"{inference.envelope[1]} between 2 and posterior_draws = {inference.posterior_draws}")
@@ -590,29 +590,19 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
 
 def cells_figure(cells: list[dict], path: Path) -> Path:
     """Per cell the prior band, the posterior band and the tank's value, held-out cells shaded."""
-    import matplotlib
+    def draw(ax, i, c):
+        if c["held_out"]:
+            ax.axhspan(i - 0.5, i + 0.5, color="gold", alpha=0.18, lw=0)
+        if c["prior"]:
+            ax.plot([c["prior"]["p5"], c["prior"]["p95"]], [i - 0.2] * 2, color="0.6", lw=2)
+        b = c["posterior"]
+        ax.plot([b["p5"], b["p95"]], [i + 0.05] * 2, color="tab:blue" if c["inside"] else "tab:red", lw=4)
+        ax.plot(b["p50"], i + 0.05, "o", color="white", mec="black", ms=5)
+        ax.plot(c["tank"], i, "kx", ms=8, mew=2)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 7.6), sharey=True)
-    for ax, dof, unit in zip(axes, DOF, ("m", "deg")):
-        rows = [c for c in cells if c["dof"] == dof]
-        for i, c in enumerate(rows):
-            if c["held_out"]:
-                ax.axhspan(i - 0.5, i + 0.5, color="gold", alpha=0.18, lw=0)
-            if c["prior"]:
-                ax.plot([c["prior"]["p5"], c["prior"]["p95"]], [i - 0.2] * 2, color="0.6", lw=2)
-            b = c["posterior"]
-            ax.plot([b["p5"], b["p95"]], [i + 0.05] * 2, color="tab:blue" if c["inside"] else "tab:red", lw=4)
-            ax.plot(b["p50"], i + 0.05, "o", color="white", mec="black", ms=5)
-            ax.plot(c["tank"], i, "kx", ms=8, mew=2)
-        ax.set_yticks(range(len(rows)), [f"{c['scenario'].split('_')[0]} {c['law']}{' *' if c['held_out'] else ''}"
-                                         for c in rows])
-        ax.set_xscale("log")
-        ax.set_xlabel(f"RMSE {dof}, measured pose ({unit})")
-        ax.grid(True, which="both", axis="x", alpha=0.3)
-    axes[0].invert_yaxis()
+    fig, axes = cell_panels(cells, (11, 7.6), draw,
+                            lambda c: f"{c['scenario'].split('_')[0]} {c['law']}{' *' if c['held_out'] else ''}",
+                            "RMSE {dof}, measured pose ({unit})")
     axes[0].plot([], [], color="0.6", lw=2, label="prior predictive 5-95 %")
     axes[0].plot([], [], color="tab:blue", lw=4, label="posterior predictive 5-95 % (tank inside)")
     axes[0].plot([], [], color="tab:red", lw=4, label="posterior predictive 5-95 % (tank outside)")
@@ -623,11 +613,7 @@ def cells_figure(cells: list[dict], path: Path) -> Path:
     base = [c for c in cells if not c["held_out"]]
     fig.suptitle(f"Tank inside the posterior band: held out {sum(c['inside'] for c in held)} of {len(held)}, "
                  f"in sample {sum(c['inside'] for c in base)} of {len(base)}", fontsize=10)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 0.07)
 
 
 def marginals_figure(marginals: dict, path: Path) -> Path:
@@ -659,9 +645,5 @@ def marginals_figure(marginals: dict, path: Path) -> Path:
     ax.plot([], [], color="0.6", lw=2, label="prior 5-95 %")
     ax.plot([], [], color="tab:blue", lw=4, label="posterior 5-95 %")
     fig.legend(loc="lower center", ncol=2, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 0.04)
 

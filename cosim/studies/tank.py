@@ -392,28 +392,50 @@ def write_tank_report(tank: Tank, out: str | Path) -> Path:
     return path
 
 
-def tank_figure(summary: dict, path: Path) -> Path:
-    """Each cell's 5-95 % band (measured pose, and true pose in grey) and median, the tank's value marked,
-    on a log axis: one panel per DOF."""
+def cell_panels(cells: list[dict], figsize: tuple, draw, label=lambda c: f"{c['scenario'].split('_')[0]} {c['law']}",
+                xlabel: str = "RMSE {dof} ({unit})"):
+    """(figure, axes) of one log-axis panel per DOF with a row per table cell, the first on top: ``draw(ax, i,
+    cell)`` marks row i, ``label(cell)`` names it. The tank's, the inference's and the bound's figures."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 7.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=figsize, sharey=True)
     for ax, dof, unit in zip(axes, DOF, ("m", "deg")):
-        cells = [c for c in summary["_cells"] if c["dof"] == dof]
-        for i, c in enumerate(cells):
-            m, t = c["measured"], c["true"]
-            ax.plot([t["p5"], t["p95"]], [i - 0.18] * 2, color="0.65", lw=2)
-            ax.plot([m["p5"], m["p95"]], [i] * 2, color="tab:blue" if c["inside"] else "tab:red", lw=4)
-            ax.plot(m["p50"], i, "o", color="white", mec="black", ms=5)
-            ax.plot(c["tank"], i, "kx", ms=8, mew=2)
-        ax.set_yticks(range(len(cells)), [f"{c['scenario'].split('_')[0]} {c['law']}" for c in cells])
+        rows = [c for c in cells if c["dof"] == dof]
+        for i, c in enumerate(rows):
+            draw(ax, i, c)
+        ax.set_yticks(range(len(rows)), [label(c) for c in rows])
         ax.set_xscale("log")
-        ax.set_xlabel(f"RMSE {dof} ({unit})")
+        ax.set_xlabel(xlabel.format(dof=dof, unit=unit))
         ax.grid(True, which="both", axis="x", alpha=0.3)
     axes[0].invert_yaxis()  # the axes share it: once, so the tables' first row is on top
+    return fig, axes
+
+
+def save_figure(fig, path: Path, bottom: float) -> Path:
+    """Lay ``fig`` out above a legend strip of height ``bottom`` (a share of the figure) and write it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def tank_figure(summary: dict, path: Path) -> Path:
+    """Each cell's 5-95 % band (measured pose, and true pose in grey) and median, the tank's value marked,
+    on a log axis: one panel per DOF."""
+    def draw(ax, i, c):
+        m, t = c["measured"], c["true"]
+        ax.plot([t["p5"], t["p95"]], [i - 0.18] * 2, color="0.65", lw=2)
+        ax.plot([m["p5"], m["p95"]], [i] * 2, color="tab:blue" if c["inside"] else "tab:red", lw=4)
+        ax.plot(m["p50"], i, "o", color="white", mec="black", ms=5)
+        ax.plot(c["tank"], i, "kx", ms=8, mew=2)
+
+    fig, axes = cell_panels(summary["_cells"], (11, 7.2), draw)
     axes[0].plot([], [], color="tab:blue", lw=4, label="ours, measured pose, 5-95 % (tank inside)")
     axes[0].plot([], [], color="tab:red", lw=4, label="ours, measured pose, 5-95 % (tank outside)")
     axes[0].plot([], [], color="0.65", lw=2, label="ours, true pose, 5-95 %")
@@ -423,8 +445,4 @@ def tank_figure(summary: dict, path: Path) -> Path:
     inside, within, same = _counts(summary, numbers=True)
     fig.suptitle(f"Tables 2 and 4 over {summary['samples']} pool days: the tank inside our 5-95 % band in {inside}, "
                  f"our median within 3x in {within}; the paper's winner by our medians in {same}", fontsize=9)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 0.05)
