@@ -30,6 +30,7 @@ from cosim.studies.tank import (
     drivers,
     probability_interval,
     summarize_tank,
+    winner_lines,
     write_tank_report,
 )
 from cosim.studies.tune import Objective, Tuning, aggregate, choose, dominates, front
@@ -188,14 +189,24 @@ def test_the_winners_are_the_lowest_measured_medians(tmp_path):
     """Medians of the measured pose: s1 depth PD 4, PID 8.3, RPD 3 mm -> RPD (the paper's too); yaw PD 0.4,
     PID 0.45, RPD 0.5 deg -> PD; BS/RBS depth 20 against 15 mm -> RBS; yaw 0.5 against 0.4 deg -> RBS, where
     the paper has BS. The highest median would give PID, RPD, BS, BS; the true pose PID, PID, BS, BS.
-    Comparisons whose laws the stores lack (s2 without PID, s3) are left out."""
+    Comparisons whose laws the stores lack (s2 without PID, s3) are left out.
+    Per paired draw (a tank table is one run per cell), the share with no law below the paper's: depth RPD in
+    draws 0, 2, 3 (a tie with PD) and 4 of 5; yaw PD in draws 0 and 3; BS/RBS depth RBS in 0, 2 and 3 (a tie) of
+    the 4 both finished; yaw BS in draw 1 of the 3 (BS's NaN in draw 3, RBS's failure in 4)."""
     summary = summarize_tank(*tank_store(tmp_path))
     assert summary["_winners"] == [
-        {"scenario": "s1_nominal", "dof": "z", "laws": ["PD", "PID", "RPD"], "paper": "RPD", "ours": "RPD"},
-        {"scenario": "s1_nominal", "dof": "psi", "laws": ["PD", "PID", "RPD"], "paper": "PD", "ours": "PD"},
-        {"scenario": "s1_nominal", "dof": "z", "laws": ["BS", "RBS"], "paper": "RBS", "ours": "RBS"},
-        {"scenario": "s1_nominal", "dof": "psi", "laws": ["BS", "RBS"], "paper": "BS", "ours": "RBS"},
+        {"scenario": "s1_nominal", "dof": "z", "laws": ["PD", "PID", "RPD"], "paper": "RPD", "ours": "RPD",
+         "p_paper": 0.8, "n": 5},
+        {"scenario": "s1_nominal", "dof": "psi", "laws": ["PD", "PID", "RPD"], "paper": "PD", "ours": "PD",
+         "p_paper": 0.4, "n": 5},
+        {"scenario": "s1_nominal", "dof": "z", "laws": ["BS", "RBS"], "paper": "RBS", "ours": "RBS",
+         "p_paper": 0.75, "n": 4},
+        {"scenario": "s1_nominal", "dof": "psi", "laws": ["BS", "RBS"], "paper": "BS", "ours": "RBS",
+         "p_paper": pytest.approx(1 / 3), "n": 3},
     ]
+    lines = winner_lines(summary["_winners"])
+    assert lines[2] == "| s1_nominal | z | PD, PID, RPD | RPD | RPD | 0.80 (5 draws) |"
+    assert lines[-1] == "Agreements to expect of one paired draw: 2.3 of 4 (the sum of the last column)."
 
 
 def test_a_law_whose_depth_is_finite_in_no_draw_still_gets_its_yaw_cell_and_winner(tmp_path):
@@ -215,7 +226,7 @@ def test_a_law_whose_depth_is_finite_in_no_draw_still_gets_its_yaw_cell_and_winn
     summary = summarize_tank(tank, tmp_path)
     assert [(c["law"], c["dof"]) for c in summary["_cells"]] == [("BS", "psi"), ("RBS", "z"), ("RBS", "psi")]
     assert summary["_winners"] == [{"scenario": "s1_nominal", "dof": "psi", "laws": ["BS", "RBS"], "paper": "BS",
-                                    "ours": "RBS"}]
+                                    "ours": "RBS", "p_paper": 0.0, "n": 2}]
 
 
 def test_the_inference_subset_is_the_draws_strictly_above_its_bound(tmp_path):
@@ -509,19 +520,18 @@ def test_best_toml_is_the_front_point_no_worse_than_the_defaults_with_the_smalle
     """Defaults (2, 10). Point 0 (1, 12) is worse in the second objective; points 1 (1.8, 9) and 2 (1.9, 6)
     are no worse anywhere: relative sums 0.9 + 0.9 = 1.8 and 0.95 + 0.6 = 1.55, so point 2. With no point
     no worse than the defaults, the smallest relative sum of all."""
-    t = tuning(4, 1, 0)
-    assert choose(t, [[1.0, 12.0], [1.8, 9.0], [1.9, 6.0]], [2.0, 10.0]) == 2
-    assert choose(t, [[1.0, 12.0], [3.0, 11.0]], [2.0, 10.0]) == 0  # 0.5 + 1.2 = 1.7 against 1.5 + 1.1 = 2.6
-    assert choose(t, [[2.0, 10.0], [2.0, 10.5]], [2.0, 10.0]) == 0  # equal to the defaults counts as no worse
+    assert choose([[1.0, 12.0], [1.8, 9.0], [1.9, 6.0]], [2.0, 10.0]) == 2
+    assert choose([[1.0, 12.0], [3.0, 11.0]], [2.0, 10.0]) == 0  # 0.5 + 1.2 = 1.7 against 1.5 + 1.1 = 2.6
+    assert choose([[2.0, 10.0], [2.0, 10.5]], [2.0, 10.0]) == 0  # equal to the defaults counts as no worse
     # the defaults' equal (relative sum 2) is chosen over (1, 10.5) (1.55), which is worse in one objective
-    assert choose(t, [[2.0, 10.0], [1.0, 10.5]], [2.0, 10.0]) == 0
-    assert choose(t, [[1.0, 12.0], [1.9, 9.9]], [2.0, 10.0]) == 1  # 1.7 is smaller, but worse than the defaults
+    assert choose([[2.0, 10.0], [1.0, 10.5]], [2.0, 10.0]) == 0
+    assert choose([[1.0, 12.0], [1.9, 9.9]], [2.0, 10.0]) == 1  # 1.7 is smaller, but worse than the defaults
     # relative, not raw: (0.5, 100) is 0.5 + 1 = 1.5 against (1, 60)'s 1 + 0.6 = 1.6 (raw 100.5 against 61)
-    assert choose(t, [[0.5, 100.0], [1.0, 60.0]], [1.0, 100.0]) == 0
+    assert choose([[0.5, 100.0], [1.0, 60.0]], [1.0, 100.0]) == 0
     # and below 1 too: (0.25, 10) 0.5 + 1 = 1.5 against (0.5, 6) 1 + 0.6 = 1.6
-    assert choose(t, [[0.25, 10.0], [0.5, 6.0]], [0.5, 10.0]) == 0
+    assert choose([[0.25, 10.0], [0.5, 6.0]], [0.5, 10.0]) == 0
     # a default of 0 or inf is not divided by: the raw value counts
-    assert choose(t, [[1.0, 3.0], [2.0, 1.0]], [0.0, math.inf]) == 1
+    assert choose([[1.0, 3.0], [2.0, 1.0]], [0.0, math.inf]) == 1
 
 
 # -- the fault report ------------------------------------------------------------------------------------

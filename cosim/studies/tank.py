@@ -211,7 +211,7 @@ def probability_interval(holds: np.ndarray, level: float = 0.95, seed: int = 0) 
     return p, [float(ci.low), float(ci.high)]
 
 
-def _values(out: Path, tank: Tank, subset=None) -> tuple[dict, dict, int]:
+def run_values(out: Path, tank: Tank, subset=None) -> tuple[dict, dict, int]:
     """{(scenario, law, metric): {sample: value}} of the runs that finished, {sample: {parameter: value}},
     and the sample count."""
     values: dict = {}
@@ -256,7 +256,7 @@ def _percentiles(x) -> dict:
 def summarize_tank(tank: Tank, out: Path, subset=None) -> dict:
     """tank.json's content: scenario -> law -> rmse | rmse_measured -> dof -> {p5, p50, p95}; claims; samples;
     and, for the report, the cells against the tank and the winners of the medians."""
-    values, draws, samples = _values(out, tank, subset)
+    values, draws, samples = run_values(out, tank, subset)
     result: dict = {}
     for (sc, law, m), per_sample in sorted(values.items()):
         kind, _, dof = m.partition(".")
@@ -291,7 +291,12 @@ def summarize_tank(tank: Tank, out: Path, subset=None) -> dict:
                 continue
             paper = min(laws, key=lambda law: PAPER_RMSE[sc][law][j])
             ours = min(laws, key=medians.get)
-            winners.append({"scenario": sc, "dof": d, "laws": list(laws), "paper": paper, "ours": ours})
+            runs = {law: values.get((sc, law, f"rmse_measured.{d}"), {}) for law in laws}
+            paired = sorted(set.intersection(*(set(r) for r in runs.values())))
+            # a tank table is one run per cell: how often one paired draw of ours has no law below the paper's
+            lowest = [runs[paper][s] <= min(r[s] for r in runs.values()) for s in paired]
+            winners.append({"scenario": sc, "dof": d, "laws": list(laws), "paper": paper, "ours": ours,
+                            "p_paper": float(np.mean(lowest)) if lowest else math.nan, "n": len(paired)})
     n = len({s for per_sample in values.values() for s in per_sample})
     return {**result, "claims": claims, "samples": n, "_cells": cells, "_winners": winners,
             "_requested": samples}
@@ -349,6 +354,20 @@ def _counts(summary: dict, numbers: bool = False):
             f"medians in **{same} of {len(winners)}** comparisons")
 
 
+def winner_lines(winners: list[dict]) -> list[str]:
+    """The comparisons' table: the paper's lowest-RMSE law, ours by medians, and the share of paired draws in
+    which the paper's is lowest (a tank table is one run per cell); their sum is the agreements to expect of a
+    tank that ran one of our draws."""
+    lines = ["| scenario | DOF | laws | paper | ours (medians) | draws with the paper's law lowest |",
+             "|---|---|---|---|---|---|"]
+    lines += [f"| {w['scenario']} | {w['dof']} | {', '.join(w['laws'])} | {w['paper']} | {w['ours']}"
+              f"{'' if w['ours'] == w['paper'] else ' (**differs**)'} | {w['p_paper']:.2f} ({w['n']} draws) |"
+              for w in winners]
+    expected = sum(w["p_paper"] for w in winners if w["n"])
+    return lines + ["", f"Agreements to expect of one paired draw: {expected:.1f} of {len(winners)} (the sum of the "
+                        "last column)."]
+
+
 def _claim_lines(summary: dict) -> list[str]:
     lines = ["| claim | p (share of paired draws where it holds) | 95 % bootstrap interval | draws |",
              "|---|---|---|---|"]
@@ -369,10 +388,8 @@ def write_tank_report(tank: Tank, out: str | Path) -> Path:
              f"requested), every scenario and law of Tables 2 and 4 on each, in the {tank.algorithm} loop. RMSE "
              "against the tank's: ours of the measured pose (what the tank could compute), and of the true pose.", "",
              _counts(summary) + ".", ""] + _cell_lines(summary)
-    lines += ["", "Lowest median RMSE (measured) per scenario and DOF against the paper's lowest:", "",
-              "| scenario | DOF | laws | paper | ours |", "|---|---|---|---|---|"]
-    lines += [f"| {w['scenario']} | {w['dof']} | {', '.join(w['laws'])} | {w['paper']} | "
-              f"{w['ours']}{'' if w['ours'] == w['paper'] else ' (**differs**)'} |" for w in summary["_winners"]]
+    lines += ["", "Lowest median RMSE (measured) per scenario and DOF against the paper's lowest:", ""]
+    lines += winner_lines(summary["_winners"])
     lines += ["", "The paper's claims, each over the draws in which both its runs finished:", ""] + \
         _claim_lines(summary)
     subset = _subset(tank, out)

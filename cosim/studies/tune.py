@@ -46,8 +46,7 @@ from ..scenario import DOFS, ScenarioError, _variables, check_name, dump_scenari
 from .campaign import Campaign, CampaignError, Pool, load_campaign
 from .store import write_atomically
 
-KEYS = {"name", "campaign", "law", "draws", "held_out", "stop_time", "trials", "seed", "gains", "objectives",
-        "choice"}
+KEYS = {"name", "campaign", "law", "draws", "held_out", "stop_time", "trials", "seed", "gains", "objectives"}
 STATISTICS = {"median": np.median, "mean": np.mean, "p95": lambda x: np.percentile(x, 95), "worst": np.max}
 # gains that must stay positive (the laws' and the observer's validity); K1/K2 may be 0 (derive from L)
 POSITIVE = ("Kp.", "Kd.", "Ki.", "Lambda.", "Upsilon.", "Gamma.", "L.", "K1.", "K2.", "nominal.")
@@ -212,6 +211,18 @@ def aggregate(rows: list[dict], objective: Objective) -> float:
     return math.inf if math.isnan(value) else value
 
 
+def box_points(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> list[dict[str, float]]:
+    """n points log-uniform over ``bounds`` (scrambled Sobol: spread over the box, reproducible)."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    with warnings.catch_warnings():  # balance needs a power of 2; n is what the caller asks for
+        warnings.simplefilter("ignore", UserWarning)
+        u = qmc.Sobol(len(bounds), scramble=True, seed=seed).random(n)
+    return [{g: float(lo * (hi / lo) ** x) for (g, (lo, hi)), x in zip(bounds.items(), row)} for row in u]
+
+
 def dominates(a, b) -> bool:
     return all(x <= y for x, y in zip(a, b)) and any(x < y for x, y in zip(a, b))
 
@@ -221,15 +232,15 @@ def front(points: list[tuple]) -> list[int]:
     return [i for i, p in enumerate(points) if not any(dominates(q, p) for j, q in enumerate(points) if j != i)]
 
 
-def default_gains(tuning: Tuning, fmu_dir: Path) -> dict:
-    """The hand-picked values of the free gains: the scenario's, else the FMU's (0 = derived from L,
-    resolved here so the defaults are numbers a front can be compared with)."""
+def default_gains(scenario, gains, fmu_dir: Path) -> dict:
+    """The hand-picked values of the free ``gains`` in ``scenario``: the scenario's, else the FMU's (0 = derived
+    from L, resolved here so the defaults are numbers a front can be compared with)."""
     from controller.observer import levant_gains
 
     starts = parameter_starts(Path(fmu_dir) / "StaController.fmu")
-    scenario = tuning.campaign.scenario.parameters.get("controller", {})
+    scenario = scenario.parameters.get("controller", {})
     values = {}
-    for name in tuning.gains:
+    for name in gains:
         value = float(scenario.get(name, starts[name]))
         if name[:3] in ("K1.", "K2.") and value == 0.0:
             dof = name[3:]
@@ -297,7 +308,7 @@ def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, sche
             evaluate(tuning, pool, [(t.params, tune_set) for t in batch], draws, tell)
         complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         pareto = [complete[i] for i in front([tuple(t.values) for t in complete])]
-        defaults = default_gains(tuning, fmu_dir)
+        defaults = default_gains(tuning.campaign.scenario, tuning.gains, fmu_dir)
         (base_tune, _), (base_held, _), *on_held = evaluate(
             tuning, pool, [(defaults, tune_set), (defaults, held)] + [(t.params, held) for t in pareto], draws)
         held_values = [values for values, _ in on_held]
@@ -305,9 +316,10 @@ def run_tuning(tuning: Tuning, out: str | Path, fmu_dir=None, workers=None, sche
 
 
 # -- outputs ---------------------------------------------------------------------------------------------
-def choose(tuning: Tuning, pareto_tune: list[list[float]], base: list[float]) -> int:
+def choose(pareto_tune: list[list[float]], base: list[float]) -> int:
     """The best.toml rule: among the front points no worse than the defaults in any objective, the one
-    with the smallest sum of its objectives relative to the defaults'; if none, the smallest sum."""
+    with the smallest sum of its objectives relative to the defaults'; if none, the smallest sum. (Over any
+    points, not the front alone, it picks the same: a point that dominates another has the smaller sum.)"""
     def score(v):
         return sum(x / b if b > 0 and math.isfinite(b) else x for x, b in zip(v, base))
 
@@ -339,7 +351,7 @@ def write_outputs(tuning, out: Path, complete, pareto, held_values, defaults, ba
         sc = Scenario(f"{tuning.name}_front{k}", f"{tuning.name}: front point {k} (trial {t.number})",
                       [tuning.law], base.stop_time, base.step_size, params, vehicle=base.vehicle)
         files.append(write_atomically(folder / f"front{k}.toml", dump_scenario(sc)))
-    best = choose(tuning, [list(t.values) for t in pareto], base_tune)
+    best = choose([list(t.values) for t in pareto], base_tune)
     write_atomically(out / "best.toml", files[best].read_text().replace(f"{tuning.name}_front{best}",
                                                                         f"{tuning.name}_best"))
     figure = pareto_figure([list(t.values) for t in complete], [list(t.values) for t in pareto], base_tune, names,
