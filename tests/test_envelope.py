@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cosim.paper import PAPER_RMSE
-from cosim.studies.envelope import admissible, envelope_points, summarize
+from cosim.studies.envelope import admissible, summarize
 from cosim.studies.tank import DOF
 
 CELLS = [("s1_nominal", "RPD"), ("s1_nominal", "RBS"), ("s2_parametric", "RPD"), ("s2_parametric", "RBS"),
@@ -36,10 +36,10 @@ def test_one_point_is_bounded_by_the_best_depth_and_the_best_yaw_point_and_reach
     assert s["cells_total"] == 12 and s["reachable"] == 12
     assert s["tuned_cover"] == 0
     every = s["every"]
-    assert (every["best_point"], every["best_cover"], every["points"]) == (1, 6, 3)
+    assert (every["best_point"], every["best_cover"], every["points"]) == (1, 6, 2)
     assert every["one_point_bound_by_dof"] == {"z": 6, "psi": 6} and every["one_point_bound"] == 12
     assert s["accepted"] == every  # every point accepted when none is said
-    # only points 0 and 2 accepted: the bound is theirs, 0 in depth and 6 in yaw
+    # only points 0 and 2 accepted: the bound is point 2's (point 0 is the tuning's), 0 in depth and 6 in yaw
     s = summarize(_made_up(scale), {}, [{"K1.z": 1.0}] * 3, 4, accepted=[True, False, True])
     assert s["accepted"]["one_point_bound_by_dof"] == {"z": 0, "psi": 6} and s["accepted"]["best_point"] == 2
     assert s["every"]["one_point_bound"] == 12 and s["points"][1]["accepted"] is False
@@ -55,6 +55,17 @@ def test_one_point_is_bounded_by_the_best_depth_and_the_best_yaw_point_and_reach
     ratio = next(r for r in s["ratios"] if (r["scenario"], r["dof"]) == ("s2_parametric", "psi"))
     assert ratio["tank"] == pytest.approx(PAPER_RMSE["s2_parametric"]["RBS"][1] / PAPER_RMSE["s2_parametric"]["RPD"][1])
     assert ratio["low"] == pytest.approx(ratio["tank"]) == pytest.approx(ratio["high"])  # both laws scaled alike
+
+
+def test_the_tunings_picks_are_no_point_and_stay_out_of_the_one_point_bound():
+    # point 0 (a gain set per draw) straddles the tank everywhere; point 1 in depth only, point 2 nowhere
+    def scale(k, d, i):
+        return (0.5, 0.6, 0.8, 1.3)[i] if k == 0 or (k == 1 and d == "z") else 3.0
+
+    s = summarize(_made_up(scale), {}, [[{"K1.z": 1.0}] * 4, {"K1.z": 2.0}, {"K1.z": 3.0}], 4)
+    assert s["tuned_cover"] == 12 and s["points"][0]["gains"] == [{"K1.z": 1.0}] * 4
+    for key in ("every", "accepted"):
+        assert (s[key]["best_point"], s[key]["best_cover"], s[key]["one_point_bound"]) == (1, 6, 6), key
 
 
 def test_a_cell_outside_every_run_is_out_of_reach():
@@ -90,16 +101,18 @@ def test_a_tuner_accepts_a_point_no_worse_than_todays_gains_in_every_objective_a
 
 
 def test_points_spread_log_uniformly_over_the_box_and_repeat_with_the_seed():
+    from cosim.studies.tune import box_points
+
     bounds = {"K1.z": (0.1, 20.0), "K2.z": (0.05, 40.0)}
-    points = envelope_points(bounds, 64, 7)
-    assert points == envelope_points(bounds, 64, 7) and points != envelope_points(bounds, 64, 8)
+    points = box_points(bounds, 64, 7)
+    assert points == box_points(bounds, 64, 7) and points != box_points(bounds, 64, 8)
     for g, (lo, hi) in bounds.items():
         u = sorted(math.log(p[g] / lo) / math.log(hi / lo) for p in points)
         assert 0 <= u[0] < 1 / 32 and 1 - 1 / 32 < u[-1] < 1  # a Sobol set fills both ends
         assert sum(x < 0.5 for x in u) == 32
 
 
-def test_the_bound_runs_after_the_inference_on_its_draws_and_tuned_gains(fmus, tmp_path):
+def test_the_bound_runs_after_the_inference_on_its_draws_and_the_tunings_picks(fmus, tmp_path):
     from cosim.studies.envelope import run_envelope
     from tests.test_inference import _small
 
@@ -108,12 +121,11 @@ def test_the_bound_runs_after_the_inference_on_its_draws_and_tuned_gains(fmus, t
     path = run_envelope(inference, tmp_path, fmu_dir=next(iter(fmus.values())).parent, serial=True, progress=False)
     s = json.loads(path.read_text())
     tank = json.loads((tmp_path / "tank.json").read_text())
-    assert s["points"][0]["gains"] == tank["observer_gains"]["gains"]
-    today = next(p for p in tank["observer_gains"]["front"] if p["point"] == "defaults")
-    assert s["points"][1]["gains"] == {g: today[g] for g in s["points"][0]["gains"]} and s["points"][1]["accepted"]
-    assert s["points"][2]["gains"] != s["points"][0]["gains"] and len(s["points"]) == 3
+    assert s["points"][0]["gains"] == tank["observer_gains"]["per_draw"][:2]
+    assert s["points"][1]["gains"] == tank["observer_gains"]["today"] and s["points"][1]["accepted"]
+    assert s["points"][2]["gains"] not in s["points"][0]["gains"] and len(s["points"]) == 3
     assert s["cells_total"] == 12 and all(c["low"] <= c["tuned"]["p50"] <= c["high"] for c in s["cells"])
-    # the tuned point on the first posterior draws is the prediction's own runs of them
+    # the tuning's picks on the first posterior draws: the prediction's own runs of them
     with_prediction = {(r["sample"], r["law"]): r for r in _rows(tmp_path / "posterior" / "s2_parametric")}
     for r in _rows(tmp_path / "envelope" / "s2_parametric"):
         if r["sample"] < 2:

@@ -25,6 +25,7 @@ from cosim.studies.inference import (
     schedule,
     weighted_percentiles,
 )
+from cosim.studies.store import Store
 
 
 def test_abc_on_a_normal_model_gives_its_known_posterior_mean_and_variance():
@@ -114,7 +115,9 @@ def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
                                               f'tank = "{INFERENCE_FILE.parent / "leonard_pool.toml"}"')
     for old, new, message in (("low = 10.0", "low = -1.0", "loguniform value keeps one sign"),
                               ("check = 0.2 ", "check = 1.5 ", "check = 1.5"),
-                              ('law = "RPD"', 'law = "PD"', "law = 'PD'")):
+                              ('law = "RPD"', 'law = "PD"', "law = 'PD'"),
+                              ("trials = 24 ", "held_out = 2\ntrials = 24 ", r"tuning: unknown \['held_out'\]"),
+                              ("trials = 24 ", "trials = 0 ", "tuning.trials = 0 must be a whole number")):
         path = tmp_path / "bad.toml"
         path.write_text(text.replace(old, new, 1))
         with pytest.raises(CampaignError, match=message):
@@ -126,8 +129,7 @@ def _small(stop_time=2.0):
     inference.tank.stop_time = stop_time
     inference.surrogate_draws, inference.ess_min = 256, 2.0
     inference.posterior_draws, inference.prior_view = 2, 2
-    t = inference.tuning
-    t.draws, t.held_out, t.trials = 2, 1, 2
+    inference.tuning.trials = 2
     return inference
 
 
@@ -155,6 +157,18 @@ def test_the_observer_laws_tank_values_steer_nothing_before_the_comparison(fmus,
     assert second["abc"]["best_fit"] == first["abc"]["best_fit"]
     assert set(first["gains_posterior"]) == {"Kp.z", "Kd.z", "Kp.psi", "Kd.psi", "Ki.z", "Ki.psi", "Lambda.z",
                                              "Upsilon.z", "Lambda.psi", "Upsilon.psi"}
+    # each draw ran with the gains tuned on it: the posterior's and the prior view's own
+    og = first["observer_gains"]
+    assert len(og["per_draw"]) == 2 and len(og["prior_view_per_draw"]) == 2
+    for folder, picks in (("posterior", og["per_draw"]), ("prior_view", og["prior_view_per_draw"])):
+        with Store(tmp_path / "a" / folder / "s2_parametric") as store:
+            rows = [r for r in store.rows() if r["law"] in ("RPD", "RBS")]
+        assert len(rows) == 4
+        for r in rows:
+            assert {g: r[f"controller.{g}"] for g in picks[r["sample"]]} == picks[r["sample"]], folder
+    tuning = json.loads((tmp_path / "a" / "tuning" / "tuning.json").read_text())
+    assert [p["gains"] for p in tuning["picks"]] == og["per_draw"] + og["prior_view_per_draw"]
+    assert tuning["points"][0] == og["today"] and len(tuning["points"]) == 3  # today's and 2 candidates
     band = first["posterior"]["s4_pushes"]["RPD"]["z"]
     assert 0 < band["p5"] <= band["p50"] <= band["p95"]
     assert "(held out)" in (tmp_path / "a" / "tank.md").read_text()
@@ -191,3 +205,64 @@ def test_the_surrogate_fitted_cell_by_cell_on_the_workers_is_the_one_fitted_here
     assert np.array_equal(there.predict(fresh), here.predict(fresh))
     assert np.array_equal(there.error, here.error) and np.array_equal(there.r2, here.r2, equal_nan=True)
     assert (here.trained, here.checked) == (32, 8) and here.r2.min() > 0.5  # it learnt the cells
+
+
+def test_each_draw_is_tuned_on_its_own_runs_by_the_rule_of_auv_cosim_tune(tmp_path):
+    """Three draws, today's gains and two candidates. Draw 0: candidate 1 is better everywhere, 2 worse in yaw;
+    draw 1: neither is no worse than today's, so the smaller relative sum (2); draw 2: candidate 1 failed, 2
+    equals today's (no worse counts)."""
+    from cosim.studies.inference import observer_summary, tune_per_draw
+
+    inference = load_inference()
+    metrics = [o.metric for o in inference.tuning.objectives]
+    assert metrics == ["rmse_measured.z", "rmse_measured.psi", "chatter.z", "chatter.psi"]
+    runs = {0: [(1, 1, 1, 1), (0.5, 0.5, 0.5, 0.5), (0.1, 2, 0.1, 0.1)],
+            1: [(1, 1, 1, 1), (2, 2, 2, 2), (1.5, 0.5, 1, 1)],
+            2: [(1, 1, 1, 1), None, (1, 1, 1, 1)]}
+    with Store(tmp_path, {"made": "up"}) as store:
+        for i, values in runs.items():
+            for k, v in enumerate(values):
+                row = {"sample": k * 3 + i, "law": "RPD", "status": "ok" if v else "failed"}
+                store.add(row | dict(zip(metrics, v or ())))
+    points = [{"K1.z": 1.0}, {"K1.z": 2.0}, {"K1.z": 3.0}]
+    tuning = tune_per_draw(inference, tmp_path, 3, points)
+    assert [p["point"] for p in tuning["picks"]] == [1, 2, 2]
+    assert [p["accepted"] for p in tuning["picks"]] == [True, False, True]
+    assert [p["front"] for p in tuning["picks"]] == [2, 1, 1]
+    assert tuning["today"] == {"K1.z": 1.0} and tuning["picks"][0]["gains"] == {"K1.z": 2.0}
+    inference.tuning.gains = {"K1.z": (0.1, 20.0)}
+    summary = observer_summary(inference, tuning, 2)  # two posterior draws, the third a prior view's
+    assert summary["per_draw"] == [{"K1.z": 2.0}, {"K1.z": 3.0}] and summary["prior_view_per_draw"] == [{"K1.z": 3.0}]
+    assert summary["accepted"] == 0.5 and summary["gains"]["K1.z"]["p50"] == 2.5 and summary["draws"] == 2
+
+
+def test_the_cover_counts_resampled_over_the_draws_are_firm_where_the_bands_are():
+    """Cell 0's draws all equal its tank value: inside in every resample. Cell 1's tank value is above every draw:
+    never inside. Cell 2's (in sample) is the median of 64 draws spread evenly: inside unless a resample puts 5 %
+    of its draws beyond it on one side, which 64 draws of a fair coin almost never do. Cell 3's tank value is
+    its draws' 6th lowest of 64: inside about half the time. Cell 4's (held out) is the 58th lowest."""
+    from cosim.studies.inference import cover_counts
+
+    x = np.array([np.full(64, 2.0), np.arange(64.0), np.arange(64.0), np.arange(64.0), np.arange(64.0)])
+    tank = np.array([2.0, 100.0, 31.5, 5.0, 57.0])
+    held = np.array([True, True, False, False, True])
+    counts = cover_counts(x, tank, held, resamples=400, seed=1)
+    # cell 4's 57 is inside a resample's 5-95 % band 88 % of the time (a 10-90 % band: 44 %)
+    assert counts["held_out"] == {"p5": 1.0, "p50": 2.0, "p95": 2.0}
+    assert counts["in_sample"]["p5"] == 1.0 and counts["in_sample"]["p95"] == 2.0
+    assert cover_counts(x, tank, held, resamples=400, seed=1) == counts  # seeded
+    x[0, 0] = np.nan  # a draw whose run gave no value is left out of that cell's band, not counted as one
+    assert cover_counts(x, tank, held, resamples=400, seed=1)["held_out"]["p50"] == 2.0
+
+
+def test_each_prediction_draw_runs_with_the_gains_tuned_on_it():
+    inference = load_inference()
+    draws = inference.prior_tank().campaigns()["s1_nominal"].draws(4)
+    picks = [{"K1.z": 1.0 + k, "K2.psi": 10.0 - k} for k in range(4)]
+    views = inference.predictions(draws[:2], draws[2:], picks)
+    for folder, own, days in (("posterior", picks[:2], draws[:2]), ("prior_view", picks[2:], draws[2:])):
+        assert set(views[folder]) == set(inference.tank.scenarios)
+        for campaign in views[folder].values():
+            ran = campaign.draws()
+            assert [{g: d[f"controller.{g}"] for g in own[0]} for d in ran] == own, folder
+            assert [{k: d[k] for k in days[0]} for d in ran] == days  # the draw's own conditions beside them

@@ -1,14 +1,16 @@
 """How far the observer's gains alone move its cells: a bound on what any tuning of this model could cover.
 
-The held-out cover counts the tank's observer cells inside the posterior predictive band of one tuned point.
-Here the first posterior draws run with the observer laws at many points spread over the tuning's whole search
-box (scrambled Sobol over its log bounds), after the tuned point and today's gains:
+The held-out cover counts the tank's observer cells inside the posterior predictive band of the tuning, which
+picks gains on each draw. Here the first posterior draws run with the observer laws at many points spread over
+the tuning's whole search box (scrambled Sobol over its log bounds), after the tuning's own picks (point 0: a
+gain set per draw, the prediction's runs) and today's gains:
 
 - **reach**: a cell whose tank value lies outside every run, over every point and draw, is out of reach of any
   tuning: what keeps it out is the plant, the pool or the laws, not the observer's gains;
 - **one point**: no single point covers more cells than the best depth count plus the best yaw count over the
   points (a point's cover is its depth cells' plus its yaw cells'), so that sum bounds any rule that picks
-  one point, on these draws. Counted twice: over every point, and over the points a tuner in the pool could
+  one point for every draw, on these draws (a rule that picks per draw, as the tuning does, mixes points and
+  is not bound by it). Counted twice: over every point, and over the points a tuner in the pool could
   accept, those no worse than today's gains in any of the tuning's objectives on its scenario (the tuning rule's
   own test; today's gains run as the second point). A point that loses control covers much with its wide band;
   the second count is the one a tuning can reach;
@@ -35,30 +37,9 @@ from ..paper import PAPER_RMSE
 from .campaign import run_campaign
 from .store import FILE, Store, write_atomically
 from .tank import COMPARISONS, DOF, _percentiles, cell_panels, save_figure
+from .tune import box_points
 
 BASELINES = ("PD", "PID", "BS")
-
-
-def envelope_points(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> list[dict[str, float]]:
-    """n points log-uniform over ``bounds`` (scrambled Sobol: spread over the box, reproducible)."""
-    from scipy.stats import qmc
-
-    with warnings.catch_warnings():  # balance needs a power of 2; n is what the file asks for
-        warnings.simplefilter("ignore", UserWarning)
-        u = qmc.Sobol(len(bounds), scramble=True, seed=seed).random(n)
-    return [{g: float(lo * (hi / lo) ** x) for (g, (lo, hi)), x in zip(bounds.items(), row)} for row in u]
-
-
-def _runs(inference, draws: list[dict], points: list[dict]) -> dict:
-    """One campaign per scenario with an observer law: draw i at point k is sample k * len(draws) + i. The
-    tuning's scenario also measures the tuning's objectives."""
-    scenarios = {sc: [law for law in laws if law in ROBUST] for sc, laws in inference.tank.scenarios.items()}
-    given = [{**d, **{f"controller.{g}": v for g, v in point.items()}} for point in points for d in draws]
-    tank = inference._tank("envelope", {sc: laws for sc, laws in scenarios.items() if laws}, len(given))
-    campaigns = tank.campaigns(given)
-    tuned = campaigns[inference.tuning.scenario]
-    tuned.metrics = sorted(set(tuned.metrics) | {o.metric for o in inference.tuning.objectives})
-    return campaigns
 
 
 def _values(out: Path, scenarios, n_draws: int) -> tuple[dict, dict]:
@@ -103,8 +84,9 @@ def _baselines(folder: Path, n_draws: int) -> dict:
 
 def summarize(values: dict, baselines: dict, points: list[dict], n_draws: int, accepted: list | None = None) -> dict:
     """The bound's numbers: per held-out cell its reach and the points whose band holds the tank; per point
-    its cover and its agreement with the paper's winners; the one-point bound, over every point and over the
-    ``accepted`` ones (every point when not given); the RBS / RPD ratios."""
+    its cover and its agreement with the paper's winners; the one-point bound, over every point after the first
+    (point 0 is the tuning's, a gain set per draw) and over the ``accepted`` ones (every point when not given);
+    the RBS / RPD ratios."""
     cells = sorted(values, key=lambda c: (c[0], ROBUST.index(c[1]), DOF.index(c[2])))
     accepted = [True] * len(points) if accepted is None else list(accepted)
     per_point = [{"gains": p, "inside": [], "winners": 0, "accepted": a} for p, a in zip(points, accepted)]
@@ -161,7 +143,8 @@ def summarize(values: dict, baselines: dict, points: list[dict], n_draws: int, a
                                "high": max(r), "runs": len(r)})
     return {"draws": n_draws, "points": per_point, "cells": rows, "ratios": ratios,
             "tuned_cover": len(per_point[0]["inside"]), "tuned_winners": per_point[0]["winners"],
-            "every": bound(list(range(len(points)))), "accepted": bound([k for k, a in enumerate(accepted) if a]),
+            "every": bound(list(range(1, len(points)))),  # point 0, the tuning's picks, is a point per draw
+            "accepted": bound([k for k, a in enumerate(accepted) if a and k > 0]),
             "reachable": sum(r["reach"] for r in rows), "cells_total": len(rows), "comparisons": len(comparisons)}
 
 
@@ -177,13 +160,16 @@ def run_envelope(inference, out: str | Path, fmu_dir=None, workers=None, schedul
     tank = json.loads(run_inference(inference, out, fmu_dir, workers, scheduler, serial, progress, fmi).read_text())
     posterior = json.loads((out / "posterior.json").read_text())["draws"]
     points, draws = inference.envelope
-    tuned = tank["observer_gains"]["gains"]
-    today = next(p for p in tank["observer_gains"]["front"] if p["point"] == "defaults")
-    grid = [tuned, {g: today[g] for g in tuned}] + envelope_points(inference.tuning.gains, points, inference.seed + 2)
-    campaigns = _runs(inference, posterior[:draws], grid)
+    observer = tank["observer_gains"]
+    grid = [observer["per_draw"][:draws], observer["today"]] + box_points(inference.tuning.gains, points,
+                                                                          inference.seed + 2)
+    scenarios = {sc: [law for law in laws if law in ROBUST] for sc, laws in inference.tank.scenarios.items()}
+    campaigns = inference.grid("envelope", {sc: laws for sc, laws in scenarios.items() if laws}, posterior[:draws],
+                               grid)
     folder = out / "envelope"
     if progress:
-        print(f"[envelope] {len(grid)} observer points (the tuned, today's, then the box's) x {draws} posterior draws, "
+        print(f"[envelope] {len(grid)} observer points (the tuning's picks, today's, then the box's) x {draws} "
+              "posterior draws, "
               f"{sum(len(c.laws) for c in campaigns.values()) * len(grid) * draws} runs", file=sys.stderr, flush=True)
     with Pool(fmu_dir, workers, scheduler, serial) as pool, warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*convergence is not guaranteed")  # the box reaches below it
@@ -203,25 +189,25 @@ def report_lines(s: dict, figure: str) -> list[str]:
     n, total = len(s["points"]), s["cells_total"]
     today = s["points"][1]
     lines = ["# How far the observer's gains alone move its cells", "",
-             f"The first {s['draws']} posterior draws, each run with RPD and RBS at {n} observer points: the tuned "
-             f"one, today's gains, and {n - 2} spread over the tuning's search box. An oracle: nothing here feeds the "
-             "inference.", "",
-             f"- tuned point, on these draws: **{s['tuned_cover']} of {total}** cells inside its 5-95 % band, the "
+             f"The first {s['draws']} posterior draws, each run with RPD and RBS at {n} observer points: the "
+             f"tuning's (the gains it picked on each draw), today's gains, and {n - 2} spread over the tuning's search "
+             "box. An oracle: nothing here feeds the inference.", "",
+             f"- the tuning, on these draws: **{s['tuned_cover']} of {total}** cells inside its 5-95 % band, the "
              f"paper's winner in {s['tuned_winners']} of {s['comparisons']}; today's gains: {len(today['inside'])} "
              f"and {today['winners']};",
              f"- within reach of some run (the tank between the lowest and the highest over every point and draw): "
              f"**{s['reachable']} of {total}**;"]
-    for key, what in (("accepted", "the points a tuner could accept (no worse than today's gains in every tuning "
-                       "objective)"), ("every", "every point")):
+    for key, what in (("accepted", "the fixed points a tuner could accept (no worse than today's gains in every "
+                       "tuning objective)"), ("every", "every fixed point")):
         b = s[key]
         per_dof = ", ".join(f"{d} {v}" for d, v in b["one_point_bound_by_dof"].items())
-        lines.append(f"- {what}, {b['points']} of {n}: the best covers **{b['best_cover']} of {total}** (point "
+        lines.append(f"- {what}, {b['points']} of {n - 1}: the best covers **{b['best_cover']} of {total}** (point "
                      f"{b['best_point']}), and none more than the best depth count plus the best yaw count, "
                      f"**{b['one_point_bound']}** ({per_dof}); the most winners: {b['best_winners']} of "
                      f"{s['comparisons']};")
     lines[-1] = lines[-1][:-1] + "."
     lines += ["",
-             "| cell | tank | tuned point: median [5 %, 95 %] | every run: lowest – highest | runs of the points a "
+             "| cell | tank | the tuning: median [5 %, 95 %] | every run: lowest – highest | runs of the points a "
              "tuner would accept | reach | points whose band holds the tank (accepted ones) |",
              "|---|---|---|---|---|---|---|"]
     for c in s["cells"]:
@@ -240,7 +226,7 @@ def report_lines(s: dict, figure: str) -> list[str]:
 
 
 def envelope_figure(s: dict, path: Path) -> Path:
-    """Per held-out cell: every run's range, the accepted points' runs' range, the tuned point's band, the tank."""
+    """Per held-out cell: every run's range, the accepted points' runs' range, the tuning's band, the tank."""
     def draw(ax, i, c):
         ax.plot([c["low"], c["high"]], [i] * 2, color="0.85", lw=8, solid_capstyle="butt")
         ax.plot([c["accepted_low"], c["accepted_high"]], [i] * 2, color="0.55", lw=8, solid_capstyle="butt")
@@ -251,7 +237,7 @@ def envelope_figure(s: dict, path: Path) -> Path:
     fig, axes = cell_panels(s["cells"], (11, 5.2), draw, xlabel="RMSE {dof}, measured pose ({unit})")
     axes[0].plot([], [], color="0.85", lw=8, label="every run, every observer point")
     axes[0].plot([], [], color="0.55", lw=8, label="every run of the points a tuner would accept")
-    axes[0].plot([], [], color="tab:blue", lw=3, label="the tuned point: 5-95 %")
+    axes[0].plot([], [], color="tab:blue", lw=3, label="the tuning (a pick per draw): 5-95 %")
     axes[0].plot([], [], "kx", mew=2, label="the tank (paper)")
     fig.legend(loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(f"The observer's cells over its gains: {s['reachable']} of {s['cells_total']} within reach; one "

@@ -14,10 +14,13 @@ study), so a rerun resumes where the last one stopped:
    schedule whose effective sample size reaches ``ess_min``. Why a surrogate: a cell's log RMSE is a smooth
    function of a few of the unknowns, so a few hundred simulations learn it, where rejection in 16
    summaries needs tens of thousands and ABC-SMC's generations would be runs on the critical path;
-3. **tuning**: the observer's two gains per DOF, shared by RPD and RBS, searched with the ``auv-cosim tune``
-   machinery (``cosim/studies/tune.py``) over posterior draws, on objectives and a rule fixed in the file;
-4. **prediction**: posterior draws (and, for the prior predictive, prior draws) run with every law and the
-   tuned observer gains; the bands of the observer's cells are out-of-sample predictions.
+3. **tuning**: the observer's two gains per DOF, shared by RPD and RBS, tuned on each draw as its authors tuned
+   theirs on their pool's day: the same candidate gains (today's, then a seeded search of the file's box) run on
+   every posterior (and prior-view) draw, and ``auv-cosim tune``'s objectives and rule
+   (``cosim/studies/tune.py``) pick one per draw. A pool day is known only to the posterior, and so are the
+   gains a tuner found on it: the predictions carry that;
+4. **prediction**: posterior draws (and, for the prior predictive, prior draws) run with every law, each draw
+   with the observer gains tuned on it; the bands of the observer's cells are out-of-sample predictions.
 
 Nothing here reads an observer law's tank value before stage 4 is done: :func:`observed` takes the baselines'.
 """
@@ -39,16 +42,27 @@ from controller.laws import ROBUST
 
 from ..errors import CosimWarning
 from ..paper import PAPER_RMSE
-from ..scenario import load_scenario, read_toml
+from ..scenario import read_toml
 from .campaign import CampaignError, Pool, Uncertain, _plain, check_parameters, parse_parameters, run_campaign
 from .store import Store, write_atomically
-from .tank import DOF, TANK_FILE, Tank, cell_panels, load_tank, save_figure, summarize_tank
-from .tune import STATISTICS, Objective, Tuning, run_tuning
+from .tank import (
+    DOF,
+    RESAMPLES,
+    TANK_FILE,
+    Tank,
+    cell_panels,
+    load_tank,
+    run_values,
+    save_figure,
+    summarize_tank,
+    winner_lines,
+)
+from .tune import STATISTICS, Objective, aggregate, box_points, choose, default_gains, front
 
 INFERENCE_FILE = TANK_FILE.parent / "leonard_inference.toml"
 KEYS = {"tank", "prior_draws", "check", "surrogate_draws", "ess_min", "tolerances", "posterior_draws",
         "prior_view", "seed", "parameters", "tuning", "envelope"}
-TUNING_KEYS = {"scenario", "law", "draws", "held_out", "trials", "objectives", "gains"}
+TUNING_KEYS = {"scenario", "law", "trials", "objectives", "gains"}
 NOISE = "plant.seed"  # the sensors' noise realisation: drawn, but not a condition a surrogate can learn
 STAGES = 4
 
@@ -57,9 +71,7 @@ STAGES = 4
 class ObserverTuning:
     scenario: str
     law: str
-    draws: int
-    held_out: int
-    trials: int
+    trials: int  # candidate gain sets, beside today's, each run on every draw
     objectives: list[Objective]
     gains: dict[str, tuple[float, float]]
 
@@ -84,10 +96,8 @@ class Inference:
     def prior(self) -> list[Uncertain]:
         return self.tank.parameters + self.gains
 
-    def _tank(self, name: str, scenarios: dict, samples: int, observer: dict | None = None) -> Tank:
+    def _tank(self, name: str, scenarios: dict, samples: int) -> Tank:
         fixed = {c: dict(v) for c, v in self.tank.fixed.items()}
-        if observer:
-            fixed.setdefault("controller", {}).update(observer)
         return Tank(f"{self.tank.name}_{name}", scenarios, self.prior, fixed, samples, "sobol", self.seed,
                     self.tank.algorithm, self.tank.stop_time, self.tank.title, None, self.source)
 
@@ -96,9 +106,28 @@ class Inference:
         scenarios = {sc: [law for law in laws if law not in ROBUST] for sc, laws in self.tank.scenarios.items()}
         return self._tank("prior", {sc: laws for sc, laws in scenarios.items() if laws}, self.prior_draws)
 
-    def view_tank(self, name: str, samples: int, observer: dict) -> Tank:
-        """Every scenario and law, with the observer's gains ``observer``."""
-        return self._tank(name, dict(self.tank.scenarios), samples, observer)
+    def view_tank(self, name: str, samples: int) -> Tank:
+        """Every scenario and law (the observer's gains come with each draw)."""
+        return self._tank(name, dict(self.tank.scenarios), samples)
+
+    def grid(self, name: str, scenarios: dict, draws: list[dict], points: list) -> dict:
+        """Campaigns of ``scenarios`` that run each of ``draws`` at every observer point of ``points`` (a point:
+        gains, or a list of gains, one per draw): draw i at point k is sample k * len(draws) + i. The tuning's
+        scenario also measures the tuning's objectives."""
+        given = [{**d, **{f"controller.{g}": v for g, v in (p[i] if isinstance(p, list) else p).items()}}
+                 for p in points for i, d in enumerate(draws)]
+        campaigns = self._tank(name, scenarios, len(given)).campaigns(given)
+        if self.tuning.scenario in campaigns:
+            tuned = campaigns[self.tuning.scenario]
+            tuned.metrics = sorted(set(tuned.metrics) | {o.metric for o in self.tuning.objectives})
+        return campaigns
+
+    def predictions(self, posterior: list[dict], prior: list[dict], picks: list[dict]) -> dict:
+        """Stage 4's campaigns: every scenario and law on the posterior draws and on the prior view's, each draw
+        with the gains tuned on it (``picks``: the posterior draws' first, as the tuning ran them)."""
+        n, scenarios = len(posterior), dict(self.tank.scenarios)
+        return {"posterior": self.grid("posterior", scenarios, posterior, [picks[:n]]),
+                "prior_view": self.grid("prior_view", scenarios, prior, [picks[n:]])}
 
     def held_out(self) -> list[list[str]]:
         return [[sc, law] for sc, laws in self.tank.scenarios.items() for law in laws if law in ROBUST]
@@ -133,8 +162,12 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
                                                                 for t in tolerances)):
         raise CampaignError(f"{path}: tolerances = {tolerances!r} must be a list of positive numbers")
     spec = data["tuning"]
-    if not isinstance(spec, dict) or set(spec) - TUNING_KEYS or "gains" not in spec:
-        raise CampaignError(f"{path}: tuning = {spec!r} must be a table of {sorted(TUNING_KEYS)}")
+    if not isinstance(spec, dict) or "gains" not in spec:
+        raise CampaignError(f"{path}: tuning must be a table with gains, of {sorted(TUNING_KEYS)}")
+    if set(spec) - TUNING_KEYS:
+        raise CampaignError(f"{path}: tuning: unknown {sorted(set(spec) - TUNING_KEYS)} (a tuning table has "
+                            f"{', '.join(sorted(TUNING_KEYS))}; each draw is tuned on its own, so there are no tuning "
+                            "draws to set)")
     objectives = []
     for text in spec.get("objectives", []):
         statistic, _, metric = str(text).partition(" ")
@@ -151,11 +184,10 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
     if spec.get("scenario") not in tank.scenarios or spec.get("law") not in ROBUST:
         raise CampaignError(f"{path}: tuning: scenario = {spec.get('scenario')!r} must be one of the tank's and "
                             f"law = {spec.get('law')!r} one of {ROBUST}")
-    tuning = ObserverTuning(spec["scenario"], spec["law"], int(spec.get("draws", 12)), int(spec.get("held_out", 4)),
-                            int(spec.get("trials", 24)), objectives, bounds)
-    if not 1 <= tuning.held_out < tuning.draws:
-        raise CampaignError(f"{path}: tuning: held_out = {tuning.held_out} must leave draws = {tuning.draws} "
-                            "some to tune on")
+    trials = spec.get("trials", 24)
+    if not (isinstance(trials, int) and not isinstance(trials, bool) and trials >= 1):
+        raise CampaignError(f"{path}: tuning.trials = {trials!r} must be a whole number >= 1")
+    tuning = ObserverTuning(spec["scenario"], spec["law"], trials, objectives, bounds)
     inference = Inference(tank, gains, tuning, whole("prior_draws", 256, 4), check,
                           whole("surrogate_draws", 40000, 16), float(data.get("ess_min", 200.0)),
                           tuple(float(t) for t in tolerances), whole("posterior_draws", 64, 2),
@@ -168,9 +200,6 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
     if not (inference.envelope[0] >= 1 and 2 <= inference.envelope[1] <= inference.posterior_draws):
         raise CampaignError(f"{path}: envelope: points = {inference.envelope[0]} must be at least 1 and draws = "
                             f"{inference.envelope[1]} between 2 and posterior_draws = {inference.posterior_draws}")
-    if tuning.draws > inference.posterior_draws:
-        raise CampaignError(f"{path}: tuning.draws = {tuning.draws} must be at most posterior_draws = "
-                            f"{inference.posterior_draws}")
     inference.prior_tank().campaigns()  # every scenario and law checked now
     return inference
 
@@ -378,32 +407,58 @@ def infer(inference: Inference, out: Path, pool: Pool | None = None) -> dict:
     return result
 
 
-# -- the observer's tuning -----------------------------------------------------------------------------
-def observer_tuning(inference: Inference, draws: list[dict]) -> Tuning:
-    """The ``auv-cosim tune`` search of the observer's gains over the first posterior draws."""
+# -- the observer's tuning, one pool day at a time ------------------------------------------------------
+RULE = ("on each draw, among the candidates no worse than today's gains in every objective, the smallest sum of "
+        "objectives relative to today's; if none is, the smallest sum (auv-cosim tune's rule, "
+        "cosim.studies.tune.choose)")
+
+
+def tuning_points(inference: Inference, fmu_dir: Path) -> list[dict]:
+    """The candidates: today's gains (the tuning scenario's, else the FMU's Levant values) first, then the
+    file's ``trials`` points spread over its log box."""
     spec = inference.tuning
-    tank = inference._tank("observer", {spec.scenario: [spec.law]}, spec.draws)
-    campaign = tank.campaigns(draws[: spec.draws])[spec.scenario]
-    campaign.metrics = sorted({o.metric for o in spec.objectives})
-    return Tuning(f"{inference.tank.name}_observer", campaign, spec.law, dict(spec.gains), list(spec.objectives),
-                  spec.draws, spec.held_out, spec.trials, inference.seed, inference.source)
+    scenario = inference._tank("observer", {spec.scenario: [spec.law]}, 1).campaigns()[spec.scenario].scenario
+    return [default_gains(scenario, spec.gains, fmu_dir)] + box_points(spec.gains, spec.trials, inference.seed + 3)
 
 
-def tuned_gains(folder: Path, tuning: Tuning) -> dict:
-    """The gains the rule picked (best.toml), with the front the tuning found."""
-    best = load_scenario(folder / "best.toml").parameters["controller"]
-    lines = (folder / "pareto.csv").read_text().splitlines()
-    header = lines[0].split(",")
-    front = [dict(zip(header, line.split(","))) for line in lines[1:]]
-    return {"gains": {g: float(best[g]) for g in tuning.gains},
-            "command": "auv-cosim paper --tank (stage 3: cosim.studies.tune.run_tuning, as auv-cosim tune runs a "
-                       f"tuning file; its identity in {folder.name}/tuning.json, report in {folder.name}/report.md)",
-            "scenario": tuning.campaign.scenario.name, "law": tuning.law,
-            "objectives": [o.name for o in tuning.objectives], "trials": tuning.trials, "draws": tuning.draws,
-            "held_out": tuning.held_out,
-            "rule": "among the front points no worse than today's gains in any objective on the tuning draws, the "
-                    "smallest sum of objectives relative to today's; if none is, the smallest sum",
-            "front": [{k: (v if k in ("point", "trial") else float(v)) for k, v in row.items()} for row in front]}
+def tune_per_draw(inference: Inference, folder: Path, n_draws: int, points: list[dict]) -> dict:
+    """The rule applied to each draw's own runs of the candidates (``folder``: the store of
+    :meth:`Inference.grid` over ``points``): per draw the pick, whether a candidate was no worse than today's
+    in every objective, and how many candidates were on that draw's front."""
+    spec = inference.tuning
+    rows = {}
+    with Store(folder) as store:
+        for row in store.rows(len(points) * n_draws):
+            rows[row["sample"]] = row
+    picks = []
+    for i in range(n_draws):
+        scores = [[aggregate([rows[k * n_draws + i]] if k * n_draws + i in rows else [], o)
+                   for o in spec.objectives] for k in range(len(points))]
+        today, candidates = scores[0], scores[1:]
+        k = choose(candidates, today)
+        picks.append({"point": k + 1, "gains": points[k + 1], "objectives": candidates[k],
+                      "accepted": all(x <= b for x, b in zip(candidates[k], today)),
+                      "front": len(front([tuple(c) for c in candidates]))})
+    return {"points": points, "today": dict(points[0]), "picks": picks}
+
+
+def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> dict:
+    """tank.json's ``observer_gains``: the gains that ran (per posterior draw, and their percentiles), today's,
+    the objectives, the rule and the command."""
+    spec = inference.tuning
+    picks = tuning["picks"][:n_posterior]
+    names = list(spec.gains)
+    return {"gains": {g: dict(zip(("p5", "p50", "p95"), map(float, np.percentile([p["gains"][g] for p in picks],
+                                                                                (5, 50, 95)))))
+                      for g in names},
+            "per_draw": [p["gains"] for p in picks], "prior_view_per_draw": [p["gains"] for p in
+                                                                            tuning["picks"][n_posterior:]],
+            "today": tuning["today"], "accepted": sum(p["accepted"] for p in picks) / len(picks),
+            "front_median": float(np.median([p["front"] for p in picks])),
+            "command": "auv-cosim paper --tank (stage 3: each draw's candidates run as one campaign, "
+                       f"tuning/{spec.scenario}; the rule of auv-cosim tune picks per draw, tuning/tuning.json)",
+            "scenario": spec.scenario, "law": spec.law, "objectives": [o.name for o in spec.objectives],
+            "candidates": len(tuning["points"]), "draws": len(picks), "rule": RULE}
 
 
 # -- the whole run ---------------------------------------------------------------------------------------
@@ -450,19 +505,27 @@ def run_inference(inference: Inference, out: str | Path, fmu_dir=None, workers: 
         stages.end(f"tolerance {posterior['tolerance']:g}, ESS {posterior['ess']:.0f} of "
                    f"{inference.surrogate_draws}, {posterior['distinct']} distinct of "
                    f"{inference.posterior_draws} resampled draws")
-        tuning = observer_tuning(inference, posterior["draws"])
-        stages.begin(3, "tuning", f"{tuning.trials} trials of {', '.join(tuning.gains)} on {tuning.draws} posterior "
-                     f"draws of {inference.tuning.scenario}")
-        run_tuning(tuning, out / "tuning", fmu_dir=fmu_dir, progress=progress, pool=pool)
-        observer = tuned_gains(out / "tuning", tuning)
-        stages.end(", ".join(f"{k} {v:.3g}" for k, v in observer["gains"].items()))
-        views = {"posterior": (posterior["draws"], "posterior"),
-                 "prior_view": (prior.campaigns()[next(iter(prior.scenarios))].draws(inference.prior_view), "prior")}
-        stages.begin(4, "prediction", f"{len(views['posterior'][0])} posterior and {inference.prior_view} prior "
-                     "draws, every scenario and law, the tuned observer")
-        for folder, (draws, _) in views.items():
-            view = inference.view_tank(folder, len(draws), observer["gains"])
-            for name, campaign in view.campaigns(draws).items():
+        spec = inference.tuning
+        views = {"posterior": posterior["draws"],
+                 "prior_view": prior.campaigns()[next(iter(prior.scenarios))].draws(inference.prior_view)}
+        days = views["posterior"] + views["prior_view"]
+        points = tuning_points(inference, fmu_dir)
+        stages.begin(3, "tuning", f"today's {spec.law} observer gains and {spec.trials} candidates of "
+                     f"{', '.join(spec.gains)} on each of {len(views['posterior'])} posterior and "
+                     f"{len(views['prior_view'])} prior draws of {spec.scenario}, each draw tuned on its own")
+        grid = inference.grid("tuning", {spec.scenario: [spec.law]}, days, points)[spec.scenario]
+        run_campaign(grid, out / "tuning" / spec.scenario, fmu_dir=fmu_dir, progress=progress, pool=pool)
+        tuning = tune_per_draw(inference, out / "tuning" / spec.scenario, len(days), points)
+        write_atomically(out / "tuning" / "tuning.json", json.dumps(tuning, indent=1) + "\n")
+        observer = observer_summary(inference, tuning, len(views["posterior"]))
+        stages.end(f"{observer['accepted']:.0%} of the posterior draws with a candidate no worse than today's; "
+                   + ", ".join(f"{g} {b['p50']:.3g} [{b['p5']:.3g}, {b['p95']:.3g}]"
+                               for g, b in observer["gains"].items()))
+        stages.begin(4, "prediction", f"{len(views['posterior'])} posterior and {inference.prior_view} prior "
+                     "draws, every scenario and law, each draw with the observer gains tuned on it")
+        picked = [p["gains"] for p in tuning["picks"]]
+        for folder, view in inference.predictions(views["posterior"], views["prior_view"], picked).items():
+            for name, campaign in view.items():
                 if folder == "prior_view" and (out / "prior" / name).is_dir():
                     _reuse(out / "prior" / name, campaign, out / folder / name, fmu_dir)
                 run_campaign(campaign, out / folder / name, fmu_dir=fmu_dir, progress=progress, pool=pool)
@@ -487,8 +550,8 @@ def _reuse(prior: Path, campaign, folder: Path, fmu_dir: Path) -> None:
 def write_inference_report(inference: Inference, out: Path, posterior: dict, observer: dict,
                            times: dict | None = None) -> Path:
     """tank.json (binding keys), tank.md and the two figures."""
-    prior_view = inference.view_tank("prior_view", inference.prior_view, observer["gains"])
-    post_view = inference.view_tank("posterior", len(posterior["draws"]), observer["gains"])
+    prior_view = inference.view_tank("prior_view", inference.prior_view)
+    post_view = inference.view_tank("posterior", len(posterior["draws"]))
     prior_s = summarize_tank(prior_view, out / "prior_view")
     post_s = summarize_tank(post_view, out / "posterior")
     held = inference.held_out()
@@ -505,9 +568,12 @@ def write_inference_report(inference: Inference, out: Path, posterior: dict, obs
                   | {"surrogate_draws": inference.surrogate_draws, "posterior_draws": len(posterior["draws"])},
                   stage_s=times or {})
     cells = compare(prior_s, post_s, held)
+    public["cover_bootstrap"] = cover_bootstrap(post_view, out / "posterior", cells)
     path = write_atomically(out / "tank.json", json.dumps(public, indent=2) + "\n")
     figures = [cells_figure(cells, out / "figures" / "inference_cells.png"),
-               marginals_figure(posterior["marginals"], out / "figures" / "inference_parameters.png")]
+               marginals_figure(posterior["marginals"], out / "figures" / "inference_parameters.png"),
+               tuning_figure(json.loads((out / "tuning" / "tuning.json").read_text()), inference.tuning.gains,
+                             len(posterior["draws"]), out / "figures" / "inference_tuning.png")]
     write_atomically(out / "tank.md", "\n".join(report_lines(inference, public, cells, prior_s, post_s, posterior,
                                                              figures, out)) + "\n")
     return path
@@ -527,14 +593,45 @@ def compare(prior_s: dict, post_s: dict, held: list) -> list[dict]:
     return rows
 
 
+def cover_counts(x: np.ndarray, tank: np.ndarray, held: np.ndarray, resamples: int = RESAMPLES,
+                 seed: int = 0) -> dict:
+    """How firm the cover counts are: the draws (the columns of ``x``, one row per cell) resampled with
+    replacement, one resample for every cell as the draws are paired, and the cells whose 5-95 % band holds
+    ``tank`` counted again; the counts' 5, 50 and 95 % points, of the ``held`` cells and of the others."""
+    rng = np.random.default_rng(seed)
+    counts = []
+    for _ in range(resamples):
+        picked = x[:, rng.integers(0, x.shape[1], x.shape[1])]
+        lo, hi = np.nanpercentile(picked, (5, 95), axis=1)
+        inside = (lo <= tank) & (tank <= hi)
+        counts.append((inside[held].sum(), inside[~held].sum()))
+    counts = np.array(counts)
+    return {name: dict(zip(("p5", "p50", "p95"), (float(v) for v in np.percentile(counts[:, k], (5, 50, 95)))))
+            for k, name in enumerate(("held_out", "in_sample"))}
+
+
+def cover_bootstrap(view: Tank, folder: Path, cells: list[dict]) -> dict:
+    """:func:`cover_counts` of the report's cells over the draws run in ``folder``."""
+    values = run_values(folder, view)[0]
+    runs = [values[(c["scenario"], c["law"], f"rmse_measured.{c['dof']}")] for c in cells]
+    samples = sorted(set().union(*runs))
+    x = np.array([[r.get(s, np.nan) for s in samples] for r in runs])
+    return cover_counts(x, np.array([c["tank"] for c in cells]), np.array([c["held_out"] for c in cells]))
+
+
 def _band(b: dict, digits: int) -> str:
     return f"{b['p50']:.{digits}f} [{b['p5']:.{digits}f}, {b['p95']:.{digits}f}]"
+
+
+def _firm(b: dict) -> str:
+    return f"the posterior draws resampled: {b['p50']:g} [{b['p5']:g}, {b['p95']:g}]"
 
 
 def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, out) -> list[str]:
     held = [c for c in cells if c["held_out"]]
     base = [c for c in cells if not c["held_out"]]
     same = sum(w["paper"] == w["ours"] for w in post_s["_winners"])
+    boot = public["cover_bootstrap"]
     lines = [f"# {inference.tank.title or inference.tank.name}: inferred from the baselines", "",
              f"Prior: {len(inference.prior)} unknowns ({len(inference.tank.parameters)} pool conditions of "
              f"`{inference.tank.source}`, {len(inference.gains)} baseline gains of `{inference.source}`); "
@@ -544,9 +641,9 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
              f"draws resampled ({posterior['distinct']} distinct) and run with every law.", "",
              f"Held out (the observer's cells, predicted): the tank inside the posterior predictive 5-95 % band in "
              f"**{sum(c['inside'] for c in held)} of {len(held)}** (prior: "
-             f"{sum(bool(c['inside_prior']) for c in held)} of {len(held)}).",
+             f"{sum(bool(c['inside_prior']) for c in held)} of {len(held)}; {_firm(boot['held_out'])}).",
              f"In sample (the baselines, the evidence): **{sum(c['inside'] for c in base)} of {len(base)}** (prior: "
-             f"{sum(bool(c['inside_prior']) for c in base)} of {len(base)}).",
+             f"{sum(bool(c['inside_prior']) for c in base)} of {len(base)}; {_firm(boot['in_sample'])}).",
              f"The paper's lowest-RMSE law by posterior medians: **{same} of {len(post_s['_winners'])}**.", "",
              "| scenario | law | DOF | tank | prior: median [5 %, 95 %] | posterior: median [5 %, 95 %] | inside "
              "| posterior median / tank | what moves it (Spearman rho over the posterior draws) |",
@@ -565,10 +662,8 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
         p = prior_claims.get(c["claim"])
         shown = f"{p['p']:.2f} [{p['ci'][0]:.2f}, {p['ci'][1]:.2f}]" if p else "–"
         lines.append(f"| {c['claim']} | {shown} | {c['p']:.2f} [{c['ci'][0]:.2f}, {c['ci'][1]:.2f}] |")
-    lines += ["", "Lowest median RMSE (measured, posterior) per scenario and DOF:", "",
-              "| scenario | DOF | laws | paper | ours |", "|---|---|---|---|---|"]
-    lines += [f"| {w['scenario']} | {w['dof']} | {', '.join(w['laws'])} | {w['paper']} | "
-              f"{w['ours']}{'' if w['ours'] == w['paper'] else ' (**differs**)'} |" for w in post_s["_winners"]]
+    lines += ["", "Lowest median RMSE (measured, posterior) per scenario and DOF:", ""]
+    lines += winner_lines(post_s["_winners"])
     lines += ["", "Unknowns: prior and posterior (5 %, 50 %, 95 %):", "",
               "| unknown | prior range | prior [5 %, 50 %, 95 %] | posterior [5 %, 50 %, 95 %] |", "|---|---|---|---|"]
     for t, m in posterior["marginals"].items():
@@ -580,9 +675,13 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
     lines += [f"| {c['scenario']} {c['law']} {c['dof']} | {c['error']:.3f} | {c['r2']:.2f} |"
               for c in posterior["surrogate"]["cells"]]
     og = public["observer_gains"]
-    lines += ["", f"Observer tuning: {og['law']} on {og['scenario']}, {og['trials']} trials on {og['draws']} "
-              f"posterior draws ({og['held_out']} held out); objectives {', '.join(og['objectives'])}; rule: "
-              f"{og['rule']}. Picked: " + ", ".join(f"{k} = {v:.4g}" for k, v in og["gains"].items()) + ".", "",
+    lines += ["", f"Observer tuning, each draw on its own: {og['law']} on {og['scenario']}, today's gains and "
+              f"{og['candidates'] - 1} candidates run on each of the {og['draws']} posterior draws (and the prior "
+              f"view's); objectives {', '.join(og['objectives'])}; rule: {og['rule']}. On "
+              f"{og['accepted']:.0%} of the posterior draws a candidate was no worse than today's in every "
+              f"objective; a draw's front held {og['front_median']:g} candidates (median). Picked, median [5 %, "
+              "95 %] over the posterior draws: " + ", ".join(f"{k} = {_band(v, 3)}" for k, v in og["gains"].items())
+              + "; today's: " + ", ".join(f"{k} = {v:.4g}" for k, v in og["today"].items()) + ".", "",
               f"Stage times (this invocation, s): {public['stage_s']}.", ""]
     lines += [f"![{f.stem}]({f.relative_to(out)})" for f in figures]
     return lines
@@ -647,3 +746,38 @@ def marginals_figure(marginals: dict, path: Path) -> Path:
     fig.legend(loc="lower center", ncol=2, fontsize=8, frameon=False)
     return save_figure(fig, path, 0.04)
 
+
+
+def tuning_figure(tuning: dict, bounds: dict, n_posterior: int, path: Path) -> Path:
+    """Per DOF the candidates in the (K1, K2) plane over the search box, today's gains, and how often each
+    candidate was picked on the posterior draws and on the prior view's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    points, picks = tuning["points"], tuning["picks"]
+    counts = {view: np.bincount([p["point"] for p in chosen], minlength=len(points))
+              for view, chosen in (("posterior", picks[:n_posterior]), ("prior", picks[n_posterior:]))}
+    dofs = sorted({g.split(".", 1)[1] for g in bounds}, key=lambda d: DOF.index(d) if d in DOF else len(DOF))
+    fig, axes = plt.subplots(1, len(dofs), figsize=(5.2 * len(dofs), 4.6), squeeze=False)
+    for ax, d in zip(axes[0], dofs):
+        k1, k2 = f"K1.{d}", f"K2.{d}"
+        x, y = [p[k1] for p in points[1:]], [p[k2] for p in points[1:]]
+        ax.scatter(x, y, s=12, color="0.6", zorder=1)
+        ax.scatter(x, y, s=40 * counts["prior"][1:], facecolors="none", edgecolors="tab:orange", lw=1.2, zorder=2)
+        ax.scatter(x, y, s=40 * counts["posterior"][1:], color="tab:blue", alpha=0.7, zorder=3)
+        ax.plot(points[0][k1], points[0][k2], "k*", ms=13, zorder=4)
+        for k in np.flatnonzero(counts["posterior"][1:]) + 1:
+            ax.annotate(str(counts["posterior"][k]), (points[k][k1], points[k][k2]), xytext=(6, 6),
+                        textcoords="offset points", fontsize=7, color="tab:blue")
+        ax.set(xscale="log", yscale="log", xlim=bounds[k1], ylim=bounds[k2], xlabel=k1, ylabel=k2)
+        ax.grid(True, which="both", alpha=0.2)
+    axes[0][0].scatter([], [], s=12, color="0.6", label="candidate")
+    axes[0][0].scatter([], [], s=120, color="tab:blue", alpha=0.7, label="picked on posterior draws (area: how often)")
+    axes[0][0].scatter([], [], s=120, facecolors="none", edgecolors="tab:orange", label="picked on prior draws")
+    axes[0][0].plot([], [], "k*", ms=10, label="today's gains (the rule's reference)")
+    fig.legend(loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.suptitle(f"The observer tuned on each draw: {n_posterior} posterior and {len(picks) - n_posterior} prior "
+                 f"draws, {len(points) - 1} candidates", fontsize=10)
+    return save_figure(fig, path, 0.12)
