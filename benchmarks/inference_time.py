@@ -36,15 +36,14 @@ def main() -> None:
         start = time.perf_counter()
         run_inference(inference, out, fmu_dir=fmu_dir, workers=args.workers, progress=False)
         wall = time.perf_counter() - start
-        runs, ran = 0, {}
+        ran = {}
         for f in out.glob("*/*/results.sqlite"):
             with Store(f.parent) as store:
-                runs += store.count()
                 # the prior view's baseline rows are stage 1's, copied: one run
                 ran.update((json.dumps(r, sort_keys=True), float(r["wall_s"] or 0.0)) for r in store.rows())
         busy = sum(ran.values())
         report = json.loads((out / "tank.json").read_text())
-    print(f"tank inference: {inference.prior_draws} prior draws, {runs} campaign runs (tuning's not counted) on "
+    print(f"tank inference: {inference.prior_draws} prior draws, {len(ran)} runs (the tuning's included) on "
           f"{args.workers} workers in {wall:.1f} s; ESS {report['ess']:.1f}")
     for stage, seconds in report["stage_s"].items():
         print(f"  {stage}: {seconds:.1f} s")
