@@ -50,6 +50,7 @@ from .tank import (
     RESAMPLES,
     TANK_FILE,
     Tank,
+    _percentiles,
     cell_panels,
     load_tank,
     run_values,
@@ -448,9 +449,7 @@ def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> di
     spec = inference.tuning
     picks = tuning["picks"][:n_posterior]
     names = list(spec.gains)
-    return {"gains": {g: dict(zip(("p5", "p50", "p95"), map(float, np.percentile([p["gains"][g] for p in picks],
-                                                                                (5, 50, 95)))))
-                      for g in names},
+    return {"gains": {g: _percentiles([p["gains"][g] for p in picks]) for g in names},
             "per_draw": [p["gains"] for p in picks], "prior_view_per_draw": [p["gains"] for p in
                                                                             tuning["picks"][n_posterior:]],
             "today": tuning["today"], "accepted": sum(p["accepted"] for p in picks) / len(picks),
@@ -549,7 +548,7 @@ def _reuse(prior: Path, campaign, folder: Path, fmu_dir: Path) -> None:
 
 def write_inference_report(inference: Inference, out: Path, posterior: dict, observer: dict,
                            times: dict | None = None) -> Path:
-    """tank.json (binding keys), tank.md and the two figures."""
+    """tank.json (binding keys), tank.md and the three figures."""
     prior_view = inference.view_tank("prior_view", inference.prior_view)
     post_view = inference.view_tank("posterior", len(posterior["draws"]))
     prior_s = summarize_tank(prior_view, out / "prior_view")
@@ -606,8 +605,7 @@ def cover_counts(x: np.ndarray, tank: np.ndarray, held: np.ndarray, resamples: i
         inside = (lo <= tank) & (tank <= hi)
         counts.append((inside[held].sum(), inside[~held].sum()))
     counts = np.array(counts)
-    return {name: dict(zip(("p5", "p50", "p95"), (float(v) for v in np.percentile(counts[:, k], (5, 50, 95)))))
-            for k, name in enumerate(("held_out", "in_sample"))}
+    return {name: _percentiles(counts[:, k]) for k, name in enumerate(("held_out", "in_sample"))}
 
 
 def cover_bootstrap(view: Tank, folder: Path, cells: list[dict]) -> dict:
@@ -747,7 +745,6 @@ def marginals_figure(marginals: dict, path: Path) -> Path:
     return save_figure(fig, path, 0.04)
 
 
-
 def tuning_figure(tuning: dict, bounds: dict, n_posterior: int, path: Path) -> Path:
     """Per DOF the candidates in the (K1, K2) plane over the search box, today's gains, and how often each
     candidate was picked on the posterior draws and on the prior view's."""
@@ -762,7 +759,7 @@ def tuning_figure(tuning: dict, bounds: dict, n_posterior: int, path: Path) -> P
     dofs = sorted({g.split(".", 1)[1] for g in bounds}, key=lambda d: DOF.index(d) if d in DOF else len(DOF))
     fig, axes = plt.subplots(1, len(dofs), figsize=(5.2 * len(dofs), 4.6), squeeze=False)
     for ax, d in zip(axes[0], dofs):
-        k1, k2 = f"K1.{d}", f"K2.{d}"
+        k1, k2 = (sorted(g for g in bounds if g.split(".", 1)[1] == d) * 2)[:2]  # one gain of a DOF: against itself
         x, y = [p[k1] for p in points[1:]], [p[k2] for p in points[1:]]
         ax.scatter(x, y, s=12, color="0.6", zorder=1)
         ax.scatter(x, y, s=40 * counts["prior"][1:], facecolors="none", edgecolors="tab:orange", lw=1.2, zorder=2)

@@ -238,13 +238,13 @@ def default_gains(scenario, gains, fmu_dir: Path) -> dict:
     from controller.observer import levant_gains
 
     starts = parameter_starts(Path(fmu_dir) / "StaController.fmu")
-    scenario = scenario.parameters.get("controller", {})
+    given = scenario.parameters.get("controller", {})
     values = {}
     for name in gains:
-        value = float(scenario.get(name, starts[name]))
+        value = float(given.get(name, starts[name]))
         if name[:3] in ("K1.", "K2.") and value == 0.0:
             dof = name[3:]
-            L = float(scenario.get(f"L.{dof}", starts[f"L.{dof}"]))
+            L = float(given.get(f"L.{dof}", starts[f"L.{dof}"]))
             value = levant_gains(L)[name.startswith("K2.")]
         values[name] = value
     return values
