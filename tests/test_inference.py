@@ -7,6 +7,7 @@ import copy
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,9 +21,11 @@ from cosim.studies.inference import (
     effective_sample_size,
     load_inference,
     observed,
+    refine_points,
     resample,
     run_inference,
     schedule,
+    tune_per_draw,
     weighted_percentiles,
 )
 from cosim.studies.store import Store
@@ -116,8 +119,10 @@ def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):
     for old, new, message in (("low = 10.0", "low = -1.0", "loguniform value keeps one sign"),
                               ("check = 0.2 ", "check = 1.5 ", "check = 1.5"),
                               ('law = "RPD"', 'law = "PD"', "law = 'PD'"),
-                              ("trials = 24 ", "held_out = 2\ntrials = 24 ", r"tuning: unknown \['held_out'\]"),
-                              ("trials = 24 ", "trials = 0 ", "tuning.trials = 0 must be a whole number")):
+                              ("trials = 16 ", "held_out = 2\ntrials = 16 ", r"tuning: unknown \['held_out'\]"),
+                              ("trials = 16 ", "trials = 0 ", "tuning.trials = 0 must be a whole number"),
+                              ("refine = [0.25, 0.125]", "refine = [0.25, 1.5]", r"refine = \[0.25, 1.5\] must be"),
+                              ("refine = [0.25, 0.125]", 'refine = "0.25"', "tuning.refine = '0.25' must be")):
         path = tmp_path / "bad.toml"
         path.write_text(text.replace(old, new, 1))
         with pytest.raises(CampaignError, match=message):
@@ -129,7 +134,7 @@ def _small(stop_time=2.0):
     inference.tank.stop_time = stop_time
     inference.surrogate_draws, inference.ess_min = 256, 2.0
     inference.posterior_draws, inference.prior_view = 2, 2
-    inference.tuning.trials = 2
+    inference.tuning.trials, inference.tuning.refine = 2, (0.25, 0.125)
     return inference
 
 
@@ -169,6 +174,16 @@ def test_the_observer_laws_tank_values_steer_nothing_before_the_comparison(fmus,
     tuning = json.loads((tmp_path / "a" / "tuning" / "tuning.json").read_text())
     assert [p["gains"] for p in tuning["picks"]] == og["per_draw"] + og["prior_view_per_draw"]
     assert tuning["points"][0] == og["today"] and len(tuning["points"]) == 3  # today's and 2 candidates
+    # then two rounds of 8 moves (4 gains up and down), each around every draw's pick of the rounds before it
+    assert og["candidates"] == 19 and og["refine"] == [0.25, 0.125]
+    stores = [tmp_path / "a" / "tuning" / name for name in ("s1_nominal", "s1_nominal_refine1", "s1_nominal_refine2")]
+    rounds = list(zip(stores, [tuning["points"], *tuning["refined"]]))
+    for r, step in ((1, 0.25), (2, 0.125)):
+        before = tune_per_draw(_small(), rounds[:r], 4)["picks"]
+        assert tuning["refined"][r - 1] == refine_points(_small(), before, step)
+        with Store(stores[r]) as store:
+            assert len(store.rows(32)) == 32
+    assert tune_per_draw(_small(), rounds, 4)["picks"] == tuning["picks"]
     band = first["posterior"]["s4_pushes"]["RPD"]["z"]
     assert 0 < band["p5"] <= band["p50"] <= band["p95"]
     assert "(held out)" in (tmp_path / "a" / "tank.md").read_text()
@@ -207,26 +222,32 @@ def test_the_surrogate_fitted_cell_by_cell_on_the_workers_is_the_one_fitted_here
     assert (here.trained, here.checked) == (32, 8) and here.r2.min() > 0.5  # it learnt the cells
 
 
+def _runs(folder: Path, metrics: list, runs: dict) -> Path:
+    """A store of one round: ``runs`` maps a draw to its points' objective values (None: the run failed)."""
+    with Store(folder, {"made": "up"}) as store:
+        for i, values in runs.items():
+            for k, v in enumerate(values):
+                row = {"sample": k * len(runs) + i, "law": "RPD", "status": "ok" if v else "failed"}
+                store.add(row | dict(zip(metrics, v or ())))
+    return folder
+
+
 def test_each_draw_is_tuned_on_its_own_runs_by_the_rule_of_auv_cosim_tune(tmp_path):
     """Three draws, today's gains and two candidates. Draw 0: candidate 1 is better everywhere, 2 worse in yaw;
     draw 1: neither is no worse than today's, so the smaller relative sum (2); draw 2: candidate 1 failed, 2
-    equals today's (no worse counts)."""
-    from cosim.studies.inference import observer_summary, tune_per_draw
+    equals today's (no worse counts). Then a round of one point per draw: draw 0's beats its pick, draw 1's is
+    worse than its pick, draw 2's is no worse than today's and has the smaller sum."""
+    from cosim.studies.inference import observer_summary
 
     inference = load_inference()
     metrics = [o.metric for o in inference.tuning.objectives]
     assert metrics == ["rmse_measured.z", "rmse_measured.psi", "chatter.z", "chatter.psi"]
-    runs = {0: [(1, 1, 1, 1), (0.5, 0.5, 0.5, 0.5), (0.1, 2, 0.1, 0.1)],
-            1: [(1, 1, 1, 1), (2, 2, 2, 2), (1.5, 0.5, 1, 1)],
-            2: [(1, 1, 1, 1), None, (1, 1, 1, 1)]}
-    with Store(tmp_path, {"made": "up"}) as store:
-        for i, values in runs.items():
-            for k, v in enumerate(values):
-                row = {"sample": k * 3 + i, "law": "RPD", "status": "ok" if v else "failed"}
-                store.add(row | dict(zip(metrics, v or ())))
+    first = _runs(tmp_path / "first", metrics, {0: [(1, 1, 1, 1), (0.5, 0.5, 0.5, 0.5), (0.1, 2, 0.1, 0.1)],
+                                                1: [(1, 1, 1, 1), (2, 2, 2, 2), (1.5, 0.5, 1, 1)],
+                                                2: [(1, 1, 1, 1), None, (1, 1, 1, 1)]})
     points = [{"K1.z": 1.0}, {"K1.z": 2.0}, {"K1.z": 3.0}]
-    tuning = tune_per_draw(inference, tmp_path, 3, points)
-    assert [p["point"] for p in tuning["picks"]] == [1, 2, 2]
+    tuning = tune_per_draw(inference, [(first, points)], 3)
+    assert [p["candidate"] for p in tuning["picks"]] == [1, 2, 2]
     assert [p["accepted"] for p in tuning["picks"]] == [True, False, True]
     assert [p["front"] for p in tuning["picks"]] == [2, 1, 1]
     assert tuning["today"] == {"K1.z": 1.0} and tuning["picks"][0]["gains"] == {"K1.z": 2.0}
@@ -234,6 +255,33 @@ def test_each_draw_is_tuned_on_its_own_runs_by_the_rule_of_auv_cosim_tune(tmp_pa
     summary = observer_summary(inference, tuning, 2)  # two posterior draws, the third a prior view's
     assert summary["per_draw"] == [{"K1.z": 2.0}, {"K1.z": 3.0}] and summary["prior_view_per_draw"] == [{"K1.z": 3.0}]
     assert summary["accepted"] == 0.5 and summary["gains"]["K1.z"]["p50"] == 2.5 and summary["draws"] == 2
+
+    second = _runs(tmp_path / "second", metrics, {0: [(0.4, 0.4, 0.4, 0.4)], 1: [(3, 3, 3, 3)],
+                                                  2: [(0.9, 1, 1, 1)]})
+    moved = [[{"K1.z": 2.5}, {"K1.z": 9.0}, {"K1.z": 3.5}]]  # one point, its gains per draw
+    tuning = tune_per_draw(inference, [(first, points), (second, moved)], 3)
+    assert [p["candidate"] for p in tuning["picks"]] == [3, 2, 3]
+    assert [p["gains"] for p in tuning["picks"]] == [{"K1.z": 2.5}, {"K1.z": 3.0}, {"K1.z": 3.5}]
+    assert [p["accepted"] for p in tuning["picks"]] == [True, False, True]
+    assert tuning["points"] == points and tuning["refined"] == [moved]
+    assert observer_summary(inference, tuning, 2)["candidates"] == 4
+
+
+def test_a_round_moves_each_gain_of_each_draws_pick_up_and_down_within_the_box():
+    from cosim.studies.tune import compass
+
+    bounds = {"K1.z": (0.1, 10.0), "K2.z": (1.0, 16.0)}
+    moves = compass({"K1.z": 1.0, "K2.z": 15.0}, bounds, 0.25)
+    # a quarter of K1.z's two decades is a factor sqrt(10); K2.z's factor 2 up is clipped at its bound
+    up, down = pytest.approx(10 ** 0.5), pytest.approx(10 ** -0.5)
+    assert moves == [{"K1.z": up, "K2.z": 15.0}, {"K1.z": down, "K2.z": 15.0}, {"K1.z": 1.0, "K2.z": 16.0},
+                     {"K1.z": 1.0, "K2.z": 7.5}]
+    inference = load_inference()
+    inference.tuning.gains = bounds
+    picks = [{"gains": {"K1.z": 1.0, "K2.z": 15.0}}, {"gains": {"K1.z": 0.1, "K2.z": 4.0}}]
+    points = refine_points(inference, picks, 0.25)
+    assert len(points) == 4 and points[0][0] == moves[0] and points[1][1] == {"K1.z": 0.1, "K2.z": 4.0}  # clipped
+    assert points[3] == [moves[3], {"K1.z": 0.1, "K2.z": 2.0}]
 
 
 def test_the_cover_counts_resampled_over_the_draws_are_firm_where_the_bands_are():

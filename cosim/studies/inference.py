@@ -15,10 +15,11 @@ study), so a rerun resumes where the last one stopped:
    function of a few of the unknowns, so a few hundred simulations learn it, where rejection in 16
    summaries needs tens of thousands and ABC-SMC's generations would be runs on the critical path;
 3. **tuning**: the observer's two gains per DOF, shared by RPD and RBS, tuned on each draw as its authors tuned
-   theirs on their pool's day: the same candidate gains (today's, then a seeded search of the file's box) run on
-   every posterior (and prior-view) draw, and ``auv-cosim tune``'s objectives and rule
-   (``cosim/studies/tune.py``) pick one per draw. A pool day is known only to the posterior, and so are the
-   gains a tuner found on it: the predictions carry that;
+   theirs on their pool's day: on every posterior (and prior-view) draw the same candidates (today's gains, then
+   points spread over the file's box) and then rounds that move one gain at a time around that draw's best so
+   far, ``auv-cosim tune``'s objectives and rule (``cosim/studies/tune.py``) judging each round and picking the
+   draw's gains at the end. A pool day is known only to the posterior, and so are the gains a tuner found on it:
+   the predictions carry that;
 4. **prediction**: posterior draws (and, for the prior predictive, prior draws) run with every law, each draw
    with the observer gains tuned on it; the bands of the observer's cells are out-of-sample predictions.
 
@@ -58,12 +59,12 @@ from .tank import (
     summarize_tank,
     winner_lines,
 )
-from .tune import STATISTICS, Objective, aggregate, box_points, choose, default_gains, front
+from .tune import STATISTICS, Objective, aggregate, box_points, choose, compass, default_gains, front
 
 INFERENCE_FILE = TANK_FILE.parent / "leonard_inference.toml"
 KEYS = {"tank", "prior_draws", "check", "surrogate_draws", "ess_min", "tolerances", "posterior_draws",
         "prior_view", "seed", "parameters", "tuning", "envelope"}
-TUNING_KEYS = {"scenario", "law", "trials", "objectives", "gains"}
+TUNING_KEYS = {"scenario", "law", "trials", "refine", "objectives", "gains"}
 NOISE = "plant.seed"  # the sensors' noise realisation: drawn, but not a condition a surrogate can learn
 STAGES = 4
 
@@ -72,9 +73,15 @@ STAGES = 4
 class ObserverTuning:
     scenario: str
     law: str
-    trials: int  # candidate gain sets, beside today's, each run on every draw
+    trials: int  # candidate gain sets spread over the box, beside today's, each run on every draw
     objectives: list[Objective]
     gains: dict[str, tuple[float, float]]
+    refine: tuple[float, ...] = ()  # a round per step: each gain moved up and down by that share of its log range
+
+
+def gains_on(point, i: int) -> dict:
+    """An observer point's gains on draw ``i``: a point is gains, or a list of gains, one per draw."""
+    return point[i] if isinstance(point, list) else point
 
 
 @dataclass
@@ -115,7 +122,7 @@ class Inference:
         """Campaigns of ``scenarios`` that run each of ``draws`` at every observer point of ``points`` (a point:
         gains, or a list of gains, one per draw): draw i at point k is sample k * len(draws) + i. The tuning's
         scenario also measures the tuning's objectives."""
-        given = [{**d, **{f"controller.{g}": v for g, v in (p[i] if isinstance(p, list) else p).items()}}
+        given = [{**d, **{f"controller.{g}": v for g, v in gains_on(p, i).items()}}
                  for p in points for i, d in enumerate(draws)]
         campaigns = self._tank(name, scenarios, len(given)).campaigns(given)
         if self.tuning.scenario in campaigns:
@@ -188,7 +195,12 @@ def load_inference(path: str | Path = INFERENCE_FILE, samples: int | None = None
     trials = spec.get("trials", 24)
     if not (isinstance(trials, int) and not isinstance(trials, bool) and trials >= 1):
         raise CampaignError(f"{path}: tuning.trials = {trials!r} must be a whole number >= 1")
-    tuning = ObserverTuning(spec["scenario"], spec["law"], trials, objectives, bounds)
+    refine = spec.get("refine", [])
+    if not (isinstance(refine, list) and all(isinstance(r, (int, float)) and not isinstance(r, bool) and 0 < r <= 1
+                                             for r in refine)):
+        raise CampaignError(f"{path}: tuning.refine = {refine!r} must be a list of steps, each a share of a gain's log "
+                            "range in (0, 1]")
+    tuning = ObserverTuning(spec["scenario"], spec["law"], trials, objectives, bounds, tuple(float(r) for r in refine))
     inference = Inference(tank, gains, tuning, whole("prior_draws", 256, 4), check,
                           whole("surrogate_draws", 40000, 16), float(data.get("ess_min", 200.0)),
                           tuple(float(t) for t in tolerances), whole("posterior_draws", 64, 2),
@@ -422,25 +434,37 @@ def tuning_points(inference: Inference, fmu_dir: Path) -> list[dict]:
     return [default_gains(scenario, spec.gains, fmu_dir)] + box_points(spec.gains, spec.trials, inference.seed + 3)
 
 
-def tune_per_draw(inference: Inference, folder: Path, n_draws: int, points: list[dict]) -> dict:
-    """The rule applied to each draw's own runs of the candidates (``folder``: the store of
-    :meth:`Inference.grid` over ``points``): per draw the pick, whether a candidate was no worse than today's
-    in every objective, and how many candidates were on that draw's front."""
+def tune_per_draw(inference: Inference, rounds: list[tuple[Path, list]], n_draws: int) -> dict:
+    """The rule applied to each draw's own runs of every round so far (``rounds``: each round's store, of
+    :meth:`Inference.grid`, and its points; today's gains are the first round's first point): per draw the pick,
+    whether a candidate was no worse than today's in every objective, and how many candidates were on that
+    draw's front."""
     spec = inference.tuning
-    rows = {}
-    with Store(folder) as store:
-        for row in store.rows(len(points) * n_draws):
-            rows[row["sample"]] = row
+    scores, gains = [[] for _ in range(n_draws)], [[] for _ in range(n_draws)]
+    for folder, points in rounds:
+        with Store(folder) as store:
+            rows = {row["sample"]: row for row in store.rows(len(points) * n_draws)}
+        for i in range(n_draws):
+            for k, point in enumerate(points):
+                run = [rows[k * n_draws + i]] if k * n_draws + i in rows else []
+                scores[i].append([aggregate(run, o) for o in spec.objectives])
+                gains[i].append(gains_on(point, i))
     picks = []
     for i in range(n_draws):
-        scores = [[aggregate([rows[k * n_draws + i]] if k * n_draws + i in rows else [], o)
-                   for o in spec.objectives] for k in range(len(points))]
-        today, candidates = scores[0], scores[1:]
+        today, candidates = scores[i][0], scores[i][1:]
         k = choose(candidates, today)
-        picks.append({"point": k + 1, "gains": points[k + 1], "objectives": candidates[k],
+        picks.append({"candidate": k + 1, "gains": gains[i][k + 1], "objectives": candidates[k],
                       "accepted": all(x <= b for x, b in zip(candidates[k], today)),
                       "front": len(front([tuple(c) for c in candidates]))})
-    return {"points": points, "today": dict(points[0]), "picks": picks}
+    return {"points": rounds[0][1], "refined": [points for _, points in rounds[1:]], "today": dict(rounds[0][1][0]),
+            "picks": picks}
+
+
+def refine_points(inference: Inference, picks: list[dict], step: float) -> list[list[dict]]:
+    """One round around each draw's pick so far: a point per move (:func:`cosim.studies.tune.compass`), each a list
+    of per-draw gains."""
+    moves = [compass(p["gains"], inference.tuning.gains, step) for p in picks]
+    return [[m[j] for m in moves] for j in range(len(moves[0]))]
 
 
 def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> dict:
@@ -457,7 +481,8 @@ def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> di
             "command": "auv-cosim paper --tank (stage 3: each draw's candidates run as one campaign, "
                        f"tuning/{spec.scenario}; the rule of auv-cosim tune picks per draw, tuning/tuning.json)",
             "scenario": spec.scenario, "law": spec.law, "objectives": [o.name for o in spec.objectives],
-            "candidates": len(tuning["points"]), "draws": len(picks), "rule": RULE}
+            "candidates": len(tuning["points"]) + sum(len(r) for r in tuning["refined"]), "draws": len(picks),
+            "refine": list(spec.refine), "rule": RULE}
 
 
 # -- the whole run ---------------------------------------------------------------------------------------
@@ -510,11 +535,19 @@ def run_inference(inference: Inference, out: str | Path, fmu_dir=None, workers: 
         days = views["posterior"] + views["prior_view"]
         points = tuning_points(inference, fmu_dir)
         stages.begin(3, "tuning", f"today's {spec.law} observer gains and {spec.trials} candidates of "
-                     f"{', '.join(spec.gains)} on each of {len(views['posterior'])} posterior and "
-                     f"{len(views['prior_view'])} prior draws of {spec.scenario}, each draw tuned on its own")
-        grid = inference.grid("tuning", {spec.scenario: [spec.law]}, days, points)[spec.scenario]
-        run_campaign(grid, out / "tuning" / spec.scenario, fmu_dir=fmu_dir, progress=progress, pool=pool)
-        tuning = tune_per_draw(inference, out / "tuning" / spec.scenario, len(days), points)
+                     f"{', '.join(spec.gains)}, then {len(spec.refine)} rounds of one gain at a time, on each of "
+                     f"{len(views['posterior'])} posterior and {len(views['prior_view'])} prior draws of "
+                     f"{spec.scenario}, each draw tuned on its own")
+        rounds, tuning = [], {}
+        for r, step in enumerate((None, *spec.refine)):
+            if step is not None:  # a round around each draw's pick so far
+                points = refine_points(inference, tuning["picks"], step)
+            suffix = f"_refine{r}" if r else ""
+            grid = inference.grid(f"tuning{suffix}", {spec.scenario: [spec.law]}, days, points)[spec.scenario]
+            folder = out / "tuning" / f"{spec.scenario}{suffix}"
+            run_campaign(grid, folder, fmu_dir=fmu_dir, progress=progress, pool=pool)
+            rounds.append((folder, points))
+            tuning = tune_per_draw(inference, rounds, len(days))
         write_atomically(out / "tuning" / "tuning.json", json.dumps(tuning, indent=1) + "\n")
         observer = observer_summary(inference, tuning, len(views["posterior"]))
         stages.end(f"{observer['accepted']:.0%} of the posterior draws with a candidate no worse than today's; "
@@ -673,9 +706,11 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
     lines += [f"| {c['scenario']} {c['law']} {c['dof']} | {c['error']:.3f} | {c['r2']:.2f} |"
               for c in posterior["surrogate"]["cells"]]
     og = public["observer_gains"]
+    steps = ", ".join(f"{r:g}" for r in og["refine"])
     lines += ["", f"Observer tuning, each draw on its own: {og['law']} on {og['scenario']}, today's gains and "
               f"{og['candidates'] - 1} candidates run on each of the {og['draws']} posterior draws (and the prior "
-              f"view's); objectives {', '.join(og['objectives'])}; rule: {og['rule']}. On "
+              f"view's), {len(og['refine'])} of the rounds that move one gain at a time (steps {steps or 'none'} of "
+              f"a gain's log range); objectives {', '.join(og['objectives'])}; rule: {og['rule']}. On "
               f"{og['accepted']:.0%} of the posterior draws a candidate was no worse than today's in every "
               f"objective; a draw's front held {og['front_median']:g} candidates (median). Picked, median [5 %, "
               "95 %] over the posterior draws: " + ", ".join(f"{k} = {_band(v, 3)}" for k, v in og["gains"].items())
@@ -746,35 +781,36 @@ def marginals_figure(marginals: dict, path: Path) -> Path:
 
 
 def tuning_figure(tuning: dict, bounds: dict, n_posterior: int, path: Path) -> Path:
-    """Per DOF the candidates in the (K1, K2) plane over the search box, today's gains, and how often each
-    candidate was picked on the posterior draws and on the prior view's."""
+    """Per DOF the (K1, K2) plane over the search box: the spread candidates, the gains picked on each posterior
+    and prior draw (most of them found by the rounds of one gain at a time) and today's gains."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     points, picks = tuning["points"], tuning["picks"]
-    counts = {view: np.bincount([p["point"] for p in chosen], minlength=len(points))
-              for view, chosen in (("posterior", picks[:n_posterior]), ("prior", picks[n_posterior:]))}
+    refined = sum(p["candidate"] >= len(points) for p in picks[:n_posterior])
     dofs = sorted({g.split(".", 1)[1] for g in bounds}, key=lambda d: DOF.index(d) if d in DOF else len(DOF))
     fig, axes = plt.subplots(1, len(dofs), figsize=(5.2 * len(dofs), 4.6), squeeze=False)
     for ax, d in zip(axes[0], dofs):
         k1, k2 = (sorted(g for g in bounds if g.split(".", 1)[1] == d) * 2)[:2]  # one gain of a DOF: against itself
-        x, y = [p[k1] for p in points[1:]], [p[k2] for p in points[1:]]
-        ax.scatter(x, y, s=12, color="0.6", zorder=1)
-        ax.scatter(x, y, s=40 * counts["prior"][1:], facecolors="none", edgecolors="tab:orange", lw=1.2, zorder=2)
-        ax.scatter(x, y, s=40 * counts["posterior"][1:], color="tab:blue", alpha=0.7, zorder=3)
+        ax.scatter([p[k1] for p in points[1:]], [p[k2] for p in points[1:]], s=14, color="0.6", zorder=1)
+        for chosen, style in ((picks[n_posterior:], dict(facecolors="none", edgecolors="tab:orange", lw=1.1)),
+                              (picks[:n_posterior], dict(color="tab:blue", alpha=0.5))):
+            ax.scatter([p["gains"][k1] for p in chosen], [p["gains"][k2] for p in chosen], s=30, zorder=2, **style)
         ax.plot(points[0][k1], points[0][k2], "k*", ms=13, zorder=4)
-        for k in np.flatnonzero(counts["posterior"][1:]) + 1:
-            ax.annotate(str(counts["posterior"][k]), (points[k][k1], points[k][k2]), xytext=(6, 6),
-                        textcoords="offset points", fontsize=7, color="tab:blue")
-        ax.set(xscale="log", yscale="log", xlim=bounds[k1], ylim=bounds[k2], xlabel=k1, ylabel=k2)
+        (x0, x1), (y0, y1) = bounds[k1], bounds[k2]
+        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k--", lw=0.8, zorder=0)
+        ax.set(xscale="log", yscale="log", xlim=(x0 / 1.4, x1 * 1.4), ylim=(y0 / 1.4, y1 * 1.4), xlabel=k1, ylabel=k2)
         ax.grid(True, which="both", alpha=0.2)
-    axes[0][0].scatter([], [], s=12, color="0.6", label="candidate")
-    axes[0][0].scatter([], [], s=120, color="tab:blue", alpha=0.7, label="picked on posterior draws (area: how often)")
-    axes[0][0].scatter([], [], s=120, facecolors="none", edgecolors="tab:orange", label="picked on prior draws")
+    axes[0][0].plot([], [], "k--", lw=0.8, label="the search box")
+    axes[0][0].scatter([], [], s=14, color="0.6", label="spread candidate (every draw)")
+    axes[0][0].scatter([], [], s=30, color="tab:blue", alpha=0.5, label="picked on a posterior draw")
+    axes[0][0].scatter([], [], s=30, facecolors="none", edgecolors="tab:orange", label="picked on a prior draw")
     axes[0][0].plot([], [], "k*", ms=10, label="today's gains (the rule's reference)")
-    fig.legend(loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.legend(loc="lower center", ncol=5, fontsize=8, frameon=False)
+    rounds = len(tuning["refined"])
     fig.suptitle(f"The observer tuned on each draw: {n_posterior} posterior and {len(picks) - n_posterior} prior "
-                 f"draws, {len(points) - 1} candidates", fontsize=10)
+                 f"draws, {len(points) - 1} spread candidates\nthen {rounds} rounds of one gain at a time "
+                 f"({refined} of the {n_posterior} posterior picks from those rounds)", fontsize=10)
     return save_figure(fig, path, 0.12)

@@ -223,6 +223,16 @@ def box_points(bounds: dict[str, tuple[float, float]], n: int, seed: int) -> lis
     return [{g: float(lo * (hi / lo) ** x) for (g, (lo, hi)), x in zip(bounds.items(), row)} for row in u]
 
 
+def compass(center: dict[str, float], bounds: dict[str, tuple[float, float]], step: float) -> list[dict[str, float]]:
+    """Each gain of ``center`` moved up, then down, by ``step`` of its log range, one gain at a time, clipped to
+    ``bounds``: what a tuner tries around the best point so far."""
+    moved = []
+    for g, (lo, hi) in bounds.items():
+        for sign in (1.0, -1.0):
+            moved.append({**center, g: float(min(max(center[g] * (hi / lo) ** (sign * step), lo), hi))})
+    return moved
+
+
 def dominates(a, b) -> bool:
     return all(x <= y for x, y in zip(a, b)) and any(x < y for x, y in zip(a, b))
 
