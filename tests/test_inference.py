@@ -175,7 +175,8 @@ def test_the_observer_laws_tank_values_steer_nothing_before_the_comparison(fmus,
     assert [p["gains"] for p in tuning["picks"]] == og["per_draw"] + og["prior_view_per_draw"]
     assert tuning["points"][0] == og["today"] and len(tuning["points"]) == 3  # today's and 2 candidates
     # then two rounds of 8 moves (4 gains up and down), each around every draw's pick of the rounds before it
-    assert og["candidates"] == 19 and og["refine"] == [0.25, 0.125]
+    assert (og["candidates"], og["spread"], og["refine"]) == (19, 2, [0.25, 0.125])
+    assert "today's gains and 2 spread candidates, then 2 rounds" in (tmp_path / "a" / "tank.md").read_text()
     stores = [tmp_path / "a" / "tuning" / name for name in ("s1_nominal", "s1_nominal_refine1", "s1_nominal_refine2")]
     rounds = list(zip(stores, [tuning["points"], *tuning["refined"]]))
     for r, step in ((1, 0.25), (2, 0.125)):

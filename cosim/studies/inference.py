@@ -482,7 +482,7 @@ def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> di
                        f"tuning/{spec.scenario}; the rule of auv-cosim tune picks per draw, tuning/tuning.json)",
             "scenario": spec.scenario, "law": spec.law, "objectives": [o.name for o in spec.objectives],
             "candidates": len(tuning["points"]) + sum(len(r) for r in tuning["refined"]), "draws": len(picks),
-            "refine": list(spec.refine), "rule": RULE}
+            "spread": len(tuning["points"]) - 1, "refine": list(spec.refine), "rule": RULE}
 
 
 # -- the whole run ---------------------------------------------------------------------------------------
@@ -707,10 +707,12 @@ def report_lines(inference, public, cells, prior_s, post_s, posterior, figures, 
               for c in posterior["surrogate"]["cells"]]
     og = public["observer_gains"]
     steps = ", ".join(f"{r:g}" for r in og["refine"])
+    rounds = f", then {len(og['refine'])} rounds that move one gain at a time (steps {steps} of its log range)" \
+        if og["refine"] else ""
     lines += ["", f"Observer tuning, each draw on its own: {og['law']} on {og['scenario']}, today's gains and "
-              f"{og['candidates'] - 1} candidates run on each of the {og['draws']} posterior draws (and the prior "
-              f"view's), {len(og['refine'])} of the rounds that move one gain at a time (steps {steps or 'none'} of "
-              f"a gain's log range); objectives {', '.join(og['objectives'])}; rule: {og['rule']}. On "
+              f"{og['spread']} spread candidates{rounds}: {og['candidates'] - 1} candidates on each of the "
+              f"{og['draws']} posterior draws (and the prior view's); objectives {', '.join(og['objectives'])}; "
+              f"rule: {og['rule']}. On "
               f"{og['accepted']:.0%} of the posterior draws a candidate was no worse than today's in every "
               f"objective; a draw's front held {og['front_median']:g} candidates (median). Picked, median [5 %, "
               "95 %] over the posterior draws: " + ", ".join(f"{k} = {_band(v, 3)}" for k, v in og["gains"].items())
