@@ -478,8 +478,9 @@ def observer_summary(inference: Inference, tuning: dict, n_posterior: int) -> di
                                                                             tuning["picks"][n_posterior:]],
             "today": tuning["today"], "accepted": sum(p["accepted"] for p in picks) / len(picks),
             "front_median": float(np.median([p["front"] for p in picks])),
-            "command": "auv-cosim paper --tank (stage 3: each draw's candidates run as one campaign, "
-                       f"tuning/{spec.scenario}; the rule of auv-cosim tune picks per draw, tuning/tuning.json)",
+            "command": "auv-cosim paper --tank (stage 3: a campaign per round, tuning/"
+                       f"{spec.scenario} then tuning/{spec.scenario}_refine<k>; the rule of auv-cosim tune picks "
+                       "per draw, tuning/tuning.json)",
             "scenario": spec.scenario, "law": spec.law, "objectives": [o.name for o in spec.objectives],
             "candidates": len(tuning["points"]) + sum(len(r) for r in tuning["refined"]), "draws": len(picks),
             "spread": len(tuning["points"]) - 1, "refine": list(spec.refine), "rule": RULE}
