@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.studies.campaign import CampaignError, load_campaign, run_campaign
+from cosim.studies.campaign import CampaignError, load_campaign, overrides, run_campaign
 from cosim.studies.report import summarize, write_report
 
 from .hosts import with_ctrl_c
@@ -290,6 +290,46 @@ def test_the_observer_truth_is_computed_for_the_observer_metrics_only(fmu_dir, m
     both = run_one(fmus, text, 5.0, "RPD", 0, {}, ["rmse.z", "int.psi", "d_rms.z"])
     assert both["status"] == "ok" and calls == [1] and np.isfinite(both["d_rms.z"])
     assert (both["rmse.z"], both["int.psi"]) == (plain["rmse.z"], plain["int.psi"])
+
+
+def test_a_laws_own_value_replaces_the_shared_one_in_that_laws_runs_alone(fmu_dir):
+    """``<component>.<name>@<law>``: in that law's runs it is the parameter, whichever order the draw lists them
+    in; every other law's runs keep the shared value. Measured on the FMUs, through a campaign's own run."""
+    from cosim.scenario import dump_scenario, load_scenario
+    from cosim.studies.campaign import run_one
+
+    fmus = {p.name: p.read_bytes() for p in sorted(Path(fmu_dir).glob("*.fmu"))}
+    text = dump_scenario(load_scenario("s2_parametric"))
+
+    def rmse(law, values):
+        row = run_one(fmus, text, 6.0, law, 0, values, ["rmse.z"])
+        assert row["status"] == "ok", row["error"]
+        return row["rmse.z"]
+
+    own = {"controller.Kp.z@PID": 400.0, "controller.Kp.z": 20.0}
+    listed_first = dict(reversed(own.items()))
+    assert rmse("PID", own) == rmse("PID", listed_first) == rmse("PID", {"controller.Kp.z": 400.0})
+    assert rmse("PID", own) != rmse("PID", {"controller.Kp.z": 20.0})
+    assert rmse("PD", own) == rmse("PD", {"controller.Kp.z": 20.0}) != rmse("PD", {"controller.Kp.z": 400.0})
+    assert overrides(own, "s2_parametric", "RPD") == {"controller": {"Kp.z": 20.0}}
+
+
+def test_a_laws_own_parameter_is_checked_and_its_worst_runs_rerun_with_it(fmu_dir, tmp_path):
+    """``@<law>`` must name a law; a worst sample written out as a scenario carries the value its law ran with."""
+    import tomllib
+
+    text = SMALL.replace("samples = 8", "samples = 2") + (
+        '[parameters."controller.Kp.z{at}"]\ndistribution = "choice"\nvalues = [400.0]\n')
+    with pytest.raises(CampaignError, match=r"'@PIDD' must name a law \(PD, PID, .*\) or one of the tank's"):
+        load_campaign(write(tmp_path, text.format(at="@PIDD")))
+    campaign = load_campaign(write(tmp_path, text.format(at="@RPD")))
+    assert [p.target for p in campaign.parameters] == ["plant.floater.B", "controller.Kp.z@RPD"]
+    run_campaign(campaign, tmp_path / "out", fmu_dir=fmu_dir, serial=True, progress=False)
+    write_report(tmp_path / "out")
+    worst = {path.stem.rsplit("_", 1)[1]: tomllib.loads(path.read_text())["parameters"]
+             for path in (tmp_path / "out" / "worst").glob("*.toml")}
+    assert set(worst) == {"PD", "RPD"}
+    assert worst["RPD"]["controller"]["Kp.z"] == 400.0 and "Kp.z" not in worst["PD"].get("controller", {})
 
 
 def test_the_pools_workers_run_without_the_sampling_profiler(fmu_dir):

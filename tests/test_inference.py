@@ -7,6 +7,7 @@ import copy
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +112,10 @@ def test_the_surrogate_sees_neither_the_noise_realisation_nor_what_acts_only_whe
     x = features(prior, u, inference.prior_tank().scenarios)
     assert x.shape == (5, len(seen))
     assert np.array_equal(x[:, seen.index("controller.Kp.z")], u[:, [p.target for p in prior].index("controller.Kp.z")])
+    # a law's own gain: PID's has baseline runs to learn it from, an observer law's has none
+    pid, rpd = (replace(prior[0], target=f"controller.Kp.psi@{law}") for law in ("PID", "RPD"))
+    both = features([*prior, pid, rpd], np.hstack([u, u[:, :2]]), inference.prior_tank().scenarios)
+    assert both.shape == (5, len(seen) + 1) and np.array_equal(both[:, -1], u[:, 0])
 
 
 def test_a_bad_inference_file_is_refused_naming_the_value(tmp_path):

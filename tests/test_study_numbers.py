@@ -297,6 +297,9 @@ def test_drivers_are_the_parameters_whose_rank_correlation_is_at_least_the_bound
     scoped = {s: {"c@s4_pushes": d["c"], "a@s1_nominal": d["a"], "b": d["b"]} for s, d in draws.items()}
     assert [name for name, _ in drivers(metric, scoped, scenario="s1_nominal")] == ["a@s1_nominal", "b"]
     assert [name for name, _ in drivers(metric, scoped)] == ["c@s4_pushes", "a@s1_nominal", "b"]
+    # and another law's own gain moves nothing in this law's cell
+    by_law = {s: {"c@PID": d["c"], "a@PD": d["a"], "b": d["b"]} for s, d in draws.items()}
+    assert [name for name, _ in drivers(metric, by_law, scenario="s1_nominal", law="PD")] == ["a@PD", "b"]
 
 
 def test_a_rank_correlation_of_exactly_the_bound_is_a_driver_either_sign():

@@ -131,7 +131,7 @@ source = "a push, down"
     assert all(-20.0 <= v <= -2.0 for v in values) and sum(v > -20.0 * 0.1 ** 0.5 for v in values) == 8
     assert overrides(draws[0], "s2_parametric")["disturbance"] == {"pulse3.amplitude": values[0]}
     assert "disturbance" not in overrides(draws[0], "s1_nominal")
-    for bad, message in ((push.replace("@s2_parametric", "@s9"), "'@s9' must name one of the tank's scenarios"),
+    for bad, message in ((push.replace("@s2_parametric", "@s9"), "'@s9' must name a law .* or one of the tank's"),
                          (push.replace("low = -20.0", "low = -20.0\neach_scenario = true"), "without each_scenario"),
                          (push.replace("high = -2.0", "high = 2.0"), "a loguniform value keeps one sign")):
         path.write_text(SMALL.replace("[inference]", bad + "[inference]"))

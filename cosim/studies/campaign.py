@@ -266,13 +266,14 @@ def load_campaign(path: str | Path, samples: int | None = None) -> Campaign:
     return Campaign(name, scenario, laws, params, n, method, seed, metrics, str(path))
 
 
-def overrides(values: dict, scenario: str) -> dict[str, dict]:
-    """A draw's values as the parameters of each component in ``scenario``'s runs: a ``...@other`` value is
-    another scenario's own."""
+def overrides(values: dict, scenario: str, law: str | None = None) -> dict[str, dict]:
+    """A draw's values as the parameters of each component in ``scenario``'s runs of ``law``: a ``...@other``
+    value is another scenario's or another law's own, and a ``...@<law>`` value replaces the shared one in
+    that law's runs."""
     out: dict[str, dict] = {}
-    for target, value in values.items():
+    for target, value in sorted(values.items(), key=lambda item: "@" in item[0]):  # the shared first
         target, _, only = target.partition("@")
-        if only in ("", scenario):
+        if only in ("", scenario, law):
             component, _, name = target.partition(".")
             out.setdefault(component, {})[name] = value
     return out
@@ -307,9 +308,10 @@ def parse_parameters(path: Path, table, scenarios: tuple[str, ...] = ()) -> list
             raise CampaignError(f"{path}: parameters.{target}: each_scenario = {each!r} must be true or false, and "
                                 "true only in a tank file (its scenarios are the experiments drawn apart)")
         only = pname.partition("@")[2]
-        if "@" in pname and (only not in scenarios or each):
-            raise CampaignError(f"{path}: parameters.{target}: '@{only}' must name one of the tank's scenarios "
-                                f"({', '.join(scenarios) or 'none here: a campaign has one'}), without each_scenario")
+        if "@" in pname and (only not in (*scenarios, *LAWS) or each):
+            raise CampaignError(f"{path}: parameters.{target}: '@{only}' must name a law ({', '.join(LAWS)}) or one "
+                                f"of the tank's scenarios ({', '.join(scenarios) or 'none here: a campaign has one'}), "
+                                "without each_scenario")
         p = Uncertain(target, spec.get("distribution", ""), spec.get("low"), spec.get("high"), spec.get("mean"),
                       spec.get("std"), spec.get("mu"), spec.get("sigma"), tuple(values), source).validate(str(path))
         params += [replace(p, target=f"{target}@{sc}") for sc in scenarios] if each else [p]
@@ -366,7 +368,7 @@ def run_one(fmus: dict[str, bytes], scenario_text: str, stop_time: float, law: s
             fmu_dir = materialize(fmus)
             scenario = parse_scenario(scenario_text, "campaign scenario")
             scenario.stop_time = stop_time
-            system = build_system(scenario, law, fmu_dir, overrides=overrides(values, scenario.name),
+            system = build_system(scenario, law, fmu_dir, overrides=overrides(values, scenario.name, law),
                                   algorithm=algorithm)
             timings: dict = {}
             try:

@@ -288,11 +288,13 @@ def observed(cells) -> np.ndarray:
 def features(prior: list[Uncertain], u: np.ndarray, scenarios) -> np.ndarray:
     """The surrogate's inputs: each unknown's position in its prior (0 to 1; a choice by its index), leaving out
     the noise realisation and what acts only in a scenario without baseline runs (``scenarios``: those with):
-    it moves no cell the surrogate learns, and the posterior keeps its prior."""
+    it moves no cell the surrogate learns, and the posterior keeps its prior. A law's own unknown (``@<law>``)
+    stays when that law has baseline runs."""
+    acting = {*scenarios, *(law for laws in scenarios.values() for law in laws)}
     cols = []
     for j, p in enumerate(prior):
         only = p.target.partition("@")[2]
-        if p.target == NOISE or (only and only not in scenarios):
+        if p.target == NOISE or (only and only not in acting):
             continue
         if p.distribution == "choice":
             k = len(p.values)

@@ -149,7 +149,7 @@ def write_report(out: str | Path) -> Path:
     for w in summary["worst"]:
         name = f"{summary['campaign']}_sample{w['sample']}_{w['law']}"
         params = {k: dict(v) for k, v in scenario.parameters.items()}
-        for component, values in overrides(w["parameters"], scenario.name).items():
+        for component, values in overrides(w["parameters"], scenario.name, w["law"]).items():
             params.setdefault(component, {}).update(values)
         worst = type(scenario)(name, f"{summary['campaign']} sample {w['sample']}", [w["law"]], scenario.stop_time,
                                scenario.step_size, params, vehicle=scenario.vehicle)

@@ -230,17 +230,19 @@ def run_values(out: Path, tank: Tank, subset=None) -> tuple[dict, dict, int]:
     return values, draws, samples
 
 
-def drivers(per_sample: dict, draws: dict, least: float = 0.3, scenario: str | None = None) -> list[tuple[str, float]]:
-    """The drawn parameters (acting in ``scenario``, when given) whose rank correlation (Spearman) with a metric
-    over the draws is at least ``least`` in size, strongest first: what moves that cell of the tables."""
+def drivers(per_sample: dict, draws: dict, least: float = 0.3, scenario: str | None = None,
+            law: str | None = None) -> list[tuple[str, float]]:
+    """The drawn parameters (acting in ``scenario``'s runs of ``law``, when given) whose rank correlation
+    (Spearman) with a metric over the draws is at least ``least`` in size, strongest first: what moves that cell
+    of the tables."""
     from scipy.stats import spearmanr
 
     samples = sorted(per_sample)
     y = [per_sample[s] for s in samples]
     found = []
     for target in next(iter(draws.values()), {}):
-        if scenario is not None and target.partition("@")[2] not in ("", scenario):
-            continue  # another experiment's own condition: any correlation with this cell is chance
+        if scenario is not None and target.partition("@")[2] not in ("", scenario, law):
+            continue  # another experiment's or another law's own: any correlation with this cell is chance
         x = [float(draws[s][target]) for s in samples]
         if len(set(x)) > 1 and len(set(y)) > 1:
             rho = float(spearmanr(x, y).statistic)
@@ -281,7 +283,7 @@ def summarize_tank(tank: Tank, out: Path, subset=None) -> dict:
                 cells.append({"scenario": sc, "law": law, "dof": d, "tank": tank_values[j], "measured": band,
                               "true": true, "inside": band["p5"] <= tank_values[j] <= band["p95"],
                               "ratio": band["p50"] / tank_values[j],
-                              "drivers": drivers(values[(sc, law, f"rmse_measured.{d}")], draws, scenario=sc)})
+                              "drivers": drivers(values[(sc, law, f"rmse_measured.{d}")], draws, scenario=sc, law=law)})
     winners = []
     for sc, laws in COMPARISONS:
         for j, d in enumerate(DOF):
