@@ -316,7 +316,7 @@ def test_a_laws_own_value_replaces_the_shared_one_in_that_laws_runs_alone(fmu_di
 
 def test_a_laws_own_parameter_is_checked_and_its_worst_runs_rerun_with_it(fmu_dir, tmp_path):
     """``@<law>`` must name a law; a worst sample written out as a scenario carries the value its law ran with."""
-    import tomllib
+    from cosim.scenario import tomllib
 
     text = SMALL.replace("samples = 8", "samples = 2") + (
         '[parameters."controller.Kp.z{at}"]\ndistribution = "choice"\nvalues = [400.0]\n')
