@@ -266,15 +266,21 @@ def load_campaign(path: str | Path, samples: int | None = None) -> Campaign:
     return Campaign(name, scenario, laws, params, n, method, seed, metrics, str(path))
 
 
+def acts_in(target: str, *where) -> bool:
+    """Whether a drawn ``target`` acts in runs of ``where`` (a scenario, a law): a ``...@<name>`` one acts only
+    where ``<name>`` is one of them, any other everywhere."""
+    only = target.partition("@")[2]
+    return not only or only in where
+
+
 def overrides(values: dict, scenario: str, law: str | None = None) -> dict[str, dict]:
     """A draw's values as the parameters of each component in ``scenario``'s runs of ``law``: a ``...@other``
     value is another scenario's or another law's own, and a ``...@<law>`` value replaces the shared one in
     that law's runs."""
     out: dict[str, dict] = {}
     for target, value in sorted(values.items(), key=lambda item: "@" in item[0]):  # the shared first
-        target, _, only = target.partition("@")
-        if only in ("", scenario, law):
-            component, _, name = target.partition(".")
+        if acts_in(target, scenario, law):
+            component, _, name = target.partition("@")[0].partition(".")
             out.setdefault(component, {})[name] = value
     return out
 

@@ -44,7 +44,16 @@ from controller.laws import ROBUST
 from ..errors import CosimWarning
 from ..paper import PAPER_RMSE
 from ..scenario import read_toml
-from .campaign import CampaignError, Pool, Uncertain, _plain, check_parameters, parse_parameters, run_campaign
+from .campaign import (
+    CampaignError,
+    Pool,
+    Uncertain,
+    _plain,
+    acts_in,
+    check_parameters,
+    parse_parameters,
+    run_campaign,
+)
 from .store import Store, write_atomically
 from .tank import (
     DOF,
@@ -293,8 +302,7 @@ def features(prior: list[Uncertain], u: np.ndarray, scenarios) -> np.ndarray:
     acting = {*scenarios, *(law for laws in scenarios.values() for law in laws)}
     cols = []
     for j, p in enumerate(prior):
-        only = p.target.partition("@")[2]
-        if p.target == NOISE or (only and only not in acting):
+        if p.target == NOISE or not acts_in(p.target, *acting):
             continue
         if p.distribution == "choice":
             k = len(p.values)

@@ -25,7 +25,17 @@ from controller.laws import LAWS
 from ..master import ALGORITHMS
 from ..paper import PAPER_RMSE
 from ..scenario import COMPONENTS, SCENARIO_DIR, ScenarioError, load_scenario, read_toml
-from .campaign import METHODS, Campaign, CampaignError, Given, Pool, Uncertain, check_parameters, parse_parameters
+from .campaign import (
+    METHODS,
+    Campaign,
+    CampaignError,
+    Given,
+    Pool,
+    Uncertain,
+    acts_in,
+    check_parameters,
+    parse_parameters,
+)
 from .store import Store, write_atomically
 
 TANK_FILE = SCENARIO_DIR / "tank" / "leonard_pool.toml"
@@ -241,7 +251,7 @@ def drivers(per_sample: dict, draws: dict, least: float = 0.3, scenario: str | N
     y = [per_sample[s] for s in samples]
     found = []
     for target in next(iter(draws.values()), {}):
-        if scenario is not None and target.partition("@")[2] not in ("", scenario, law):
+        if scenario is not None and not acts_in(target, scenario, law):
             continue  # another experiment's or another law's own: any correlation with this cell is chance
         x = [float(draws[s][target]) for s in samples]
         if len(set(x)) > 1 and len(set(y)) > 1:
